@@ -1,0 +1,2 @@
+def main():
+    print("sim_node")

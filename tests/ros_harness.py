@@ -1,0 +1,107 @@
+"""Real-process ROS tests: an isolated domain, a test client node and child processes.
+
+Every test that starts ROS processes uses the ``ros_graph`` fixture (tests/conftest.py): it
+reserves a unique domain id (localhost discovery only), runs a client node in this process on
+that domain, and stops every child it started, failing the test if one outlives it.
+Waits are for conditions (matched endpoints, received messages), never fixed sleeps.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from sapientino_launch.process_group import ManagedProcess, ProcessGroup, tail
+from sapientino_launch.ros_domain import DomainLease
+
+
+@dataclass
+class RosHarness:
+    node: Node
+    executor: SingleThreadedExecutor
+    group: ProcessGroup
+    lease: DomainLease
+    tmp_path: Path
+    received: dict = field(default_factory=dict)
+
+    @property
+    def env(self) -> dict[str, str]:
+        return self.group.env
+
+    def start_node(self, name: str, package: str, executable: str,
+                   args: list[str] = ()) -> ManagedProcess:
+        return self.group.start_node(name, package, executable, list(args))
+
+    def start_python(self, name: str, script: str, args: list[str] = ()) -> ManagedProcess:
+        return self.group.start_python(name, script, list(args))
+
+    def check_alive(self) -> None:
+        for proc in self.group.dead():
+            raise AssertionError(
+                f'process {proc.name} exited with {proc.popen.returncode}:\n{tail(proc.log_path)}')
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float = 20.0,
+                   what: str = 'condition') -> None:
+        """Spin the client node until ``condition()`` holds; fail with ``what`` on timeout."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                logs = '\n'.join(f'--- {p.name}:\n{tail(p.log_path)}' for p in self.group.processes)
+                raise AssertionError(f'timed out after {timeout:.0f} s waiting for {what}\n{logs}')
+            self.check_alive()
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def wait_matched(self, endpoint, count: int = 1, timeout: float = 20.0) -> None:
+        """Wait until a publisher has ``count`` subscribers (or a subscription publishers)."""
+        if hasattr(endpoint, 'get_subscription_count'):
+            self.spin_until(lambda: endpoint.get_subscription_count() >= count, timeout,
+                            f'{count} subscriber(s) on {endpoint.topic_name}')
+        else:
+            self.spin_until(lambda: endpoint.get_publisher_count() >= count, timeout,
+                            f'{count} publisher(s) on {endpoint.topic_name}')
+
+    def wait_service(self, client, timeout: float = 20.0) -> None:
+        self.spin_until(client.service_is_ready, timeout, f'service {client.srv_name}')
+
+    def call(self, client, request, timeout: float = 20.0):
+        """Call a service and spin until its response arrives."""
+        self.wait_service(client, timeout)
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f'response from {client.srv_name}')
+        return future.result()
+
+    def collect(self, msg_type, topic: str, qos=10) -> list:
+        """Subscribe and collect every message on ``topic`` into a list (returned)."""
+        messages: list = []
+        self.node.create_subscription(msg_type, topic, messages.append, qos)
+        return messages
+
+
+def make_harness(lease: DomainLease, tmp_path: Path) -> RosHarness:
+    env = dict(os.environ)
+    env.update(lease.env())
+    group = ProcessGroup(env=env, log_dir=tmp_path / 'logs')
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=lease.domain_id)
+    node = rclpy.create_node('test_client', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    return RosHarness(node, executor, group, lease, tmp_path)
+
+
+def close_harness(harness: RosHarness) -> list[str]:
+    """Stop children and the client; return the names of children that had to be killed late."""
+    harness.group.stop()
+    survivors = [p.name for p in harness.group.processes if p.alive()]
+    harness.executor.shutdown()
+    harness.node.destroy_node()
+    rclpy.try_shutdown(context=harness.node.context)
+    harness.lease.release()
+    return survivors
