@@ -1,2 +1,225 @@
-def main():
-    print("train")
+"""``./run.sh``: train through the ROS graph, each node its own process (what a launch file does).
+
+Starts ``sim_node`` (lockstep), ``monitor_node`` and ``recorder_node`` for each robot namespace and
+one ``agent_node`` on an isolated ROS domain, shows the agent's progress, and at the end prints a
+summary (episodes, success rate, mean greedy steps, wall time) with the checkpoint, learning curve
+and bag paths. Ctrl-C stops every child cleanly (the agent saves its checkpoint first); if a node
+dies, this says which and stops the rest.
+
+No rclpy here: nodes talk to each other, the launcher only manages processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+import yaml
+
+from sapientino_launch.process_group import ProcessGroup, find_executable, tail
+from sapientino_launch.ros_domain import reserve_domain
+
+DEFAULT_MAP = 'map2_easy'
+
+
+@dataclass
+class Layout:
+    """Where a run writes: ``run_dir`` (checkpoints, logs, curves) and ``bag_dir`` (MCAP)."""
+
+    run_dir: Path
+    bag_dir: Path | None
+
+    @property
+    def log_dir(self) -> Path:
+        return self.run_dir / 'logs'
+
+    @property
+    def params_dir(self) -> Path:
+        return self.run_dir / 'params'
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog='./run.sh',
+        description='Train the gated-expert DQN with CRM through the ROS graph: sim_node, '
+                    'monitor_node, agent_node and the recorder, each its own process.')
+    parser.add_argument('--map', default=DEFAULT_MAP,
+                        help='seed map name or path to a map file (default: %(default)s)')
+    parser.add_argument('--task', default=None,
+                        help="LDLf/LTLf formula or colour list such as 'blue,green' "
+                             "(default: the seed task of the map)")
+    parser.add_argument('--episodes', type=int, default=150,
+                        help='training episodes (default: %(default)s)')
+    parser.add_argument('--max-episode-steps', type=int, default=500,
+                        help='time limit per episode in steps (default: %(default)s)')
+    parser.add_argument('--seed', type=int, default=0, help='random seed (default: %(default)s)')
+    parser.add_argument('--no-crm', action='store_true',
+                        help='store only the real transition (no counterfactual experiences)')
+    parser.add_argument('--robots', type=int, default=1,
+                        help='simulated robots /robot1../robotN feeding one learner (default: 1)')
+    parser.add_argument('--random-start', action='store_true',
+                        help='start training episodes from random free cells and headings')
+    parser.add_argument('--bag-dir', type=Path, default=Path('bags'),
+                        help='folder that receives the MCAP recording (default: %(default)s)')
+    parser.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    parser.add_argument('--run-dir', type=Path, default=None,
+                        help='output folder (default: runs/<date>_<time>_<map>)')
+    parser.add_argument('--agent-param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='extra agent_node parameter, repeatable (e.g. hidden:=128)')
+    return parser.parse_args(argv)
+
+
+def seed_task(map_arg: str) -> str:
+    from sapientino_sim.maps import SEED_TASKS
+
+    if map_arg in SEED_TASKS:
+        return ','.join(SEED_TASKS[map_arg])
+    raise SystemExit(f'./run.sh: --task is required for map {map_arg!r} (not a seed map)')
+
+
+def write_params(path: Path, params: dict) -> Path:
+    """A ROS 2 parameter file that applies to the node whatever its name or namespace."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}, sort_keys=True))
+    return path
+
+
+def parse_agent_params(items: list[str]) -> dict:
+    params = {}
+    for item in items:
+        if ':=' not in item:
+            raise SystemExit(f'./run.sh: --agent-param {item!r} must look like NAME:=VALUE')
+        name, value = item.split(':=', 1)
+        params[name] = yaml.safe_load(value)
+    return params
+
+
+def robot_namespaces(count: int) -> list[str]:
+    if count < 1:
+        raise SystemExit('./run.sh: --robots must be at least 1')
+    return [''] if count == 1 else [f'robot{i}' for i in range(1, count + 1)]
+
+
+def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
+                layout: Layout) -> None:
+    namespaces = robot_namespaces(args.robots)
+    for index, ns in enumerate(namespaces):
+        suffix = f'_{ns}' if ns else ''
+        ns_args = ['-r', f'__ns:=/{ns}'] if ns else []
+        sim_params = write_params(layout.params_dir / f'sim{suffix}.yaml', {
+            'map': args.map, 'mode': 'lockstep', 'random_start': bool(args.random_start),
+            'seed': args.seed + index})
+        group.start_node(f'sim_node{suffix}', 'sapientino_sim', 'sim_node',
+                         ['--ros-args', '--params-file', str(sim_params), *ns_args])
+        mon_params = write_params(layout.params_dir / f'monitor{suffix}.yaml', {
+            'task': task, 'mode': 'lockstep'})
+        group.start_node(f'monitor_node{suffix}', 'automaton_monitor', 'monitor_node',
+                         ['--ros-args', '--params-file', str(mon_params), *ns_args])
+    if layout.bag_dir is not None:
+        rec_params = write_params(layout.params_dir / 'recorder.yaml',
+                                  {'output': str(layout.bag_dir)})
+        group.start_node('recorder_node', 'sapientino_bag', 'recorder_node',
+                         ['--ros-args', '--params-file', str(rec_params)])
+    agent = {
+        'mode': 'train', 'episodes': args.episodes, 'max_episode_steps': args.max_episode_steps,
+        'seed': args.seed, 'crm': not args.no_crm, 'run_dir': str(layout.run_dir),
+        'robots': [ns for ns in namespaces if ns] or [''],
+    }
+    agent.update(parse_agent_params(args.agent_param))
+    agent_params = write_params(layout.params_dir / 'agent.yaml', agent)
+    group.start_node('agent_node', 'crm_agent', 'agent_node',
+                     ['--ros-args', '--params-file', str(agent_params)], inherit_output=True)
+
+
+def print_summary(layout: Layout, wall_s: float) -> None:
+    summary_path = layout.run_dir / 'summary.json'
+    print()
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        print('Summary')
+        for key, value in summary.items():
+            print(f'  {key:<24} {value}')
+    else:
+        print(f'no summary was written ({summary_path} missing)')
+    print(f'  {"launcher wall time (s)":<24} {wall_s:.1f}')
+    curve = layout.run_dir / 'learning_curve.png'
+    if curve.exists():
+        print(f'  {"learning curve":<24} {curve}')
+    if layout.bag_dir is not None:
+        print(f'  {"recording":<24} {layout.bag_dir}')
+    print(f'  {"logs":<24} {layout.log_dir}')
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    task = args.task or seed_task(args.map)
+    stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
+    map_label = Path(args.map).stem
+    run_dir = (args.run_dir or Path('runs') / f'{stamp}_{map_label}').resolve()
+    bag_dir = None if args.no_record else (args.bag_dir / f'{stamp}_{map_label}').resolve()
+    layout = Layout(run_dir, bag_dir)
+    layout.run_dir.mkdir(parents=True, exist_ok=True)
+    for pkg, exe in (('sapientino_sim', 'sim_node'), ('automaton_monitor', 'monitor_node'),
+                     ('crm_agent', 'agent_node'), ('sapientino_bag', 'recorder_node')):
+        find_executable(pkg, exe)  # fail before starting anything if one is missing
+
+    lease = reserve_domain()
+    group = ProcessGroup(log_dir=layout.log_dir)
+    group.env.update(lease.env())
+    print(f'run.sh: map {args.map}, task {task!r}, {args.episodes} episodes, seed {args.seed}, '
+          f'CRM {"off" if args.no_crm else "on"}, {args.robots} robot(s), '
+          f'ROS domain {lease.domain_id}; outputs in {layout.run_dir}', flush=True)
+
+    interrupted = False
+
+    def on_signal(signum, _frame):
+        nonlocal interrupted
+        interrupted = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    started = time.monotonic()
+    status = 0
+    try:
+        start_graph(group, args, task, layout)
+        agent = next(p for p in group.processes if p.name == 'agent_node')
+        while not interrupted:
+            if not agent.alive():
+                if agent.popen.returncode != 0:
+                    print(f'run.sh: agent_node exited with code {agent.popen.returncode}',
+                          file=sys.stderr)
+                    status = 1
+                break
+            dead = [p for p in group.dead() if p is not agent]
+            if dead:
+                for proc in dead:
+                    print(f'run.sh: {proc.name} died (exit code {proc.popen.returncode}); '
+                          f'stopping the rest. Last lines of {proc.log_path}:\n'
+                          f'{tail(proc.log_path)}', file=sys.stderr)
+                status = 1
+                break
+            time.sleep(0.2)
+        if interrupted:
+            print('\nrun.sh: interrupted; stopping nodes (the agent saves its checkpoint)',
+                  file=sys.stderr)
+            status = 130
+    finally:
+        # Agent first (it saves), then the robots, the recorder last so it sees everything.
+        order = sorted(group.processes, key=lambda p: (p.name != 'agent_node',
+                                                       p.name == 'recorder_node'))
+        for proc in order:
+            single = ProcessGroup(processes=[proc])
+            single.stop(timeout=20.0 if proc.name in ('agent_node', 'recorder_node') else 5.0)
+        lease.release()
+    print_summary(layout, time.monotonic() - started)
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
