@@ -1,0 +1,88 @@
+"""Checkpoints: everything needed to resume training exactly or to drive a robot greedily.
+
+No ROS here. One ``.pt`` file written by ``torch.save`` and read with
+``torch.load(weights_only=True)`` (no pickled code runs on load): tensors, plain numbers and
+JSON strings only. Contents:
+
+* ``learner``: online and target networks, Adam state, counters (env steps, updates, episodes),
+  the DQN configuration, numpy and torch random-generator states, and optionally the replay
+  buffer (needed for an exact resume, not for evaluation);
+* ``dfa_description``: the monitor's DFA description JSON the agent was trained on (the task);
+* ``extent``: the map's width and height in cells and ``v_max`` (the feature scale);
+* ``map_name`` and ``metadata``: where it came from (free-form JSON).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from crm_agent.features import Extent
+from crm_agent.learner import Learner
+
+FORMAT = 'crm_agent-checkpoint/1'
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint file that cannot be used (the message names the file and the problem)."""
+
+
+@dataclass
+class Checkpoint:
+    """A loaded checkpoint: the learner plus the task and map it was trained on."""
+
+    learner: Learner
+    dfa_description: dict
+    extent: Extent
+    map_name: str
+    metadata: dict
+    path: Path | None = None
+
+
+def save_checkpoint(path: str | Path, learner: Learner, dfa_description: dict, extent: Extent,
+                    map_name: str = '', metadata: dict | None = None,
+                    include_buffer: bool = True) -> Path:
+    """Write atomically (temporary file, then rename) so a crash never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        'format': FORMAT,
+        'learner': learner.state_dict(include_buffer=include_buffer),
+        'dfa_description': json.dumps(dfa_description, sort_keys=True),
+        'extent': json.dumps(extent.to_dict()),
+        'map_name': str(map_name),
+        'metadata': json.dumps(metadata or {}, sort_keys=True),
+    }
+    tmp = path.with_name(path.name + '.tmp')
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | Path, device: str | torch.device = 'cpu',
+                    config=None) -> Checkpoint:
+    """Load with ``weights_only=True``; CheckpointError naming the file on any problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f'checkpoint {path}: no such file')
+    try:
+        payload = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:  # torch raises several types for corrupt / foreign files
+        raise CheckpointError(f'checkpoint {path}: cannot be read as a weights-only torch file '
+                              f'({type(exc).__name__}: {str(exc).splitlines()[0][:200]})') from None
+    if not isinstance(payload, dict) or payload.get('format') != FORMAT:
+        found = payload.get('format') if isinstance(payload, dict) else type(payload).__name__
+        raise CheckpointError(f'checkpoint {path}: not a {FORMAT} file (format {found!r})')
+    try:
+        learner = Learner.from_state_dict(payload['learner'], device=device, config=config)
+        description = json.loads(payload['dfa_description'])
+        extent = Extent.from_dict(json.loads(payload['extent']))
+        metadata = json.loads(payload['metadata'])
+    except (KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise CheckpointError(f'checkpoint {path}: inconsistent contents ({exc})') from None
+    return Checkpoint(learner, description, extent, str(payload.get('map_name', '')), metadata,
+                      path)

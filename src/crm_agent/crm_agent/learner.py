@@ -1,0 +1,150 @@
+"""The learner shared by ``agent_node`` and the headless trainer (no ROS here).
+
+It owns the online and target networks, the optimiser, the replay buffer, the exploration and
+sampling random generator and the counters, and decides when to train: every ``train_every``
+environment steps (all robots together) it runs ``gradient_steps`` updates once
+``learning_starts`` environment steps have been seen. Callers hand it observations for B robots
+at once and the experiences CRM made of their steps.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import torch
+
+from crm_agent.dqn import DQNConfig, UpdateInfo, epsilon_at, update, update_target
+from crm_agent.network import GatedExpertQNetwork
+from crm_agent.replay_buffer import ReplayBuffer, Transitions
+
+
+class Learner:
+    """Gated-expert DQN agent for ``n_dfa_states`` DFA states and ``n_actions`` actions."""
+
+    def __init__(self, obs_dim: int, n_dfa_states: int, config: DQNConfig, seed: int = 0,
+                 n_actions: int = 5, device: str | torch.device = 'cpu') -> None:
+        config.validate()
+        self.config = config
+        self.seed = int(seed)
+        self.device = torch.device(device)
+        # One seeding block: torch for the initial weights, numpy for exploration and sampling.
+        torch.manual_seed(self.seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.q_net = GatedExpertQNetwork(obs_dim, n_dfa_states, n_actions, config.hidden).to(
+            self.device)
+        self.target_net = copy.deepcopy(self.q_net)
+        self.target_net.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=config.learning_rate)
+        self.buffer = ReplayBuffer(config.buffer_size, obs_dim, self.device)
+        self.env_steps = 0   # real environment steps, all robots together
+        self.updates = 0     # gradient steps done
+        self.episodes = 0    # finished training episodes (counted by the caller)
+        self.last_update: UpdateInfo | None = None
+
+    @property
+    def n_actions(self) -> int:
+        return self.q_net.n_actions
+
+    @property
+    def n_dfa_states(self) -> int:
+        return self.q_net.n_dfa_states
+
+    @property
+    def epsilon(self) -> float:
+        return epsilon_at(self.config, self.env_steps)
+
+    def q_values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
+        """Q-values [B, n_actions] (no gradient)."""
+        with torch.no_grad():
+            obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+            u_t = torch.as_tensor(np.asarray(dfa_state, dtype=np.int64), device=self.device)
+            return self.q_net(obs_t, u_t).cpu().numpy()
+
+    def act(self, obs: np.ndarray, dfa_state: np.ndarray, greedy: bool = False) -> np.ndarray:
+        """Actions int64 [B] for B robots: epsilon-greedy on the current schedule, or greedy.
+
+        Greedy calls do not touch the random generator, so evaluation does not change training.
+        """
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.q_net.obs_dim)
+        actions = self.q_values(obs, dfa_state).argmax(axis=1).astype(np.int64)
+        if not greedy:
+            explore = self.rng.random(actions.shape[0]) < self.epsilon
+            random_actions = self.rng.integers(0, self.n_actions, size=actions.shape[0])
+            actions = np.where(explore, random_actions, actions)
+        return actions
+
+    def observe(self, experiences: Transitions, env_steps: int) -> list[UpdateInfo]:
+        """Store experiences of ``env_steps`` real steps and train when the schedule says so."""
+        self.buffer.add_batch(experiences)
+        self.env_steps += int(env_steps)
+        return self.train_due()
+
+    def updates_due(self) -> int:
+        """Gradient steps the schedule asks for now (deterministic in env_steps)."""
+        config = self.config
+        if self.env_steps < config.learning_starts or len(self.buffer) == 0:
+            return 0
+        rounds = (self.env_steps - config.learning_starts) // config.train_every + 1
+        return max(rounds * config.gradient_steps - self.updates, 0)
+
+    def train_due(self) -> list[UpdateInfo]:
+        infos = []
+        for _ in range(self.updates_due()):
+            batch = self.buffer.sample(self.config.batch_size, self.rng)
+            info = update(self.q_net, self.target_net, self.optimizer, batch, self.config)
+            self.updates += 1
+            if self.updates % self.config.target_update_every == 0:
+                update_target(self.q_net, self.target_net, self.config.tau)
+            infos.append(info)
+        if infos:
+            self.last_update = infos[-1]
+        return infos
+
+    # ---- checkpoint support: tensors, plain numbers and JSON strings only (weights-only load)
+    def state_dict(self, include_buffer: bool = True) -> dict:
+        state = {
+            'network_sizes': json.dumps(self.q_net.sizes()),
+            'config': json.dumps(self.config.to_dict()),
+            'seed': self.seed,
+            'q_net': self.q_net.state_dict(),
+            'target_net': self.target_net.state_dict(),
+            'optimizer': self.optimizer.state_dict(),
+            'counters': {'env_steps': self.env_steps, 'updates': self.updates,
+                         'episodes': self.episodes},
+            'numpy_rng': json.dumps(self.rng.bit_generator.state),
+            'torch_rng': torch.get_rng_state(),
+        }
+        if include_buffer:
+            state['replay_buffer'] = self.buffer.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        sizes = json.loads(state['network_sizes'])
+        if sizes != self.q_net.sizes():
+            raise ValueError(f'checkpoint network {sizes} does not match this agent '
+                             f'{self.q_net.sizes()}')
+        self.q_net.load_state_dict(state['q_net'])
+        self.target_net.load_state_dict(state['target_net'])
+        self.optimizer.load_state_dict(state['optimizer'])
+        counters = state['counters']
+        self.env_steps = int(counters['env_steps'])
+        self.updates = int(counters['updates'])
+        self.episodes = int(counters['episodes'])
+        self.rng.bit_generator.state = json.loads(state['numpy_rng'])
+        torch.set_rng_state(state['torch_rng'])
+        if 'replay_buffer' in state:
+            self.buffer.load_state_dict(state['replay_buffer'])
+
+    @classmethod
+    def from_state_dict(cls, state: dict, device: str | torch.device = 'cpu',
+                        config: DQNConfig | None = None) -> Learner:
+        """A learner rebuilt from a checkpoint (``config`` overrides the stored one, e.g. to
+        continue with a different schedule)."""
+        sizes = json.loads(state['network_sizes'])
+        config = config or DQNConfig.from_dict(json.loads(state['config']))
+        learner = cls(sizes['obs_dim'], sizes['n_dfa_states'], config, int(state['seed']),
+                      sizes['n_actions'], device)
+        learner.load_state_dict(state)
+        return learner

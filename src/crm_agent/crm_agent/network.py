@@ -1,0 +1,84 @@
+"""The gated-expert Q-network (no ROS here).
+
+The seed's network is a 2-hidden-layer MLP whose hidden layers have one block of H units per
+DFA state; the block of the current DFA state is kept and the others are multiplied by zero
+(a one-hot block mask), and a linear head gives one Q-value per action.
+
+Here every block is stored as its own weight tensor, indexed by DFA state, which is the same
+function with the same gradients and cheaper:
+
+* layer 1: the masked full layer's block ``u`` only ever sees the observation, so it is a
+  per-state ``[obs_dim, H]`` weight;
+* layer 2: with the other blocks zeroed, block ``u`` of the output depends only on block ``u``
+  of the input (the off-diagonal weights multiply zeros and never get a gradient), so only the
+  diagonal blocks ``[H, H]`` exist;
+* head: the head multiplies only block ``u``, so it is a per-state ``[H, n_actions]`` weight
+  plus one bias shared by all states (the full head's single bias).
+
+Forward computes every expert's layer as one dense matmul and then keeps the row of the active
+DFA state; inactive experts therefore receive exactly zero gradient (tested).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def _init_uniform(tensor: torch.Tensor, fan_in: int) -> None:
+    # The default nn.Linear initialisation (Kaiming-uniform with a = sqrt(5) gives this bound).
+    bound = 1.0 / math.sqrt(fan_in)
+    nn.init.uniform_(tensor, -bound, bound)
+
+
+class GatedExpertQNetwork(nn.Module):
+    """Q(obs, dfa_state) for ``n_actions`` actions, one expert block of ``hidden`` units per state.
+
+    Parameters (per DFA state ``u``): ``w1[u]`` ``[obs_dim, H]``, ``b1[u]`` ``[H]``,
+    ``w2[u]`` ``[H, H]``, ``b2[u]`` ``[H]``, ``w_head[u]`` ``[H, A]``; shared ``b_head`` ``[A]``.
+    """
+
+    def __init__(self, obs_dim: int, n_dfa_states: int, n_actions: int = 5,
+                 hidden: int = 64) -> None:
+        super().__init__()
+        if obs_dim < 1 or n_dfa_states < 1 or n_actions < 1 or hidden < 1:
+            raise ValueError(f'GatedExpertQNetwork sizes must be positive: obs_dim={obs_dim}, '
+                             f'n_dfa_states={n_dfa_states}, n_actions={n_actions}, '
+                             f'hidden={hidden}')
+        self.obs_dim = obs_dim
+        self.n_dfa_states = n_dfa_states
+        self.n_actions = n_actions
+        self.hidden = hidden
+        self.w1 = nn.Parameter(torch.empty(n_dfa_states, obs_dim, hidden))
+        self.b1 = nn.Parameter(torch.empty(n_dfa_states, hidden))
+        self.w2 = nn.Parameter(torch.empty(n_dfa_states, hidden, hidden))
+        self.b2 = nn.Parameter(torch.empty(n_dfa_states, hidden))
+        self.w_head = nn.Parameter(torch.empty(n_dfa_states, hidden, n_actions))
+        self.b_head = nn.Parameter(torch.empty(n_actions))
+        for weight, bias, fan_in in ((self.w1, self.b1, obs_dim), (self.w2, self.b2, hidden)):
+            _init_uniform(weight, fan_in)
+            _init_uniform(bias, fan_in)
+        _init_uniform(self.w_head, hidden)
+        _init_uniform(self.b_head, hidden)
+
+    def _expert_layer(self, inputs: torch.Tensor, weight: torch.Tensor,
+                      dfa_state: torch.Tensor) -> torch.Tensor:
+        """Apply every state's weight [n, I, O] to inputs [B, I]; keep the active one -> [B, O]."""
+        n, size_in, size_out = weight.shape
+        all_experts = inputs @ weight.permute(1, 0, 2).reshape(size_in, n * size_out)
+        all_experts = all_experts.view(-1, n, size_out)
+        return all_experts[torch.arange(inputs.shape[0], device=inputs.device), dfa_state]
+
+    def forward(self, obs: torch.Tensor, dfa_state: torch.Tensor) -> torch.Tensor:
+        """Q-values ``[B, n_actions]`` for observations ``[B, obs_dim]`` and DFA states ``[B]``."""
+        dfa_state = dfa_state.long()
+        h1 = torch.relu(self._expert_layer(obs, self.w1, dfa_state) + self.b1[dfa_state])
+        h2 = torch.relu(self._expert_layer(h1, self.w2, dfa_state) + self.b2[dfa_state])
+        return self._expert_layer(h2, self.w_head, dfa_state) + self.b_head
+
+    def sizes(self) -> dict:
+        """Constructor arguments (stored in checkpoints)."""
+        return {'obs_dim': self.obs_dim, 'n_dfa_states': self.n_dfa_states,
+                'n_actions': self.n_actions, 'hidden': self.hidden}
