@@ -1,0 +1,88 @@
+"""The numpy stepper equals the scalar dynamics bit for bit (sapientino_sim.vector_sim)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sapientino_sim.dynamics import Dynamics, RobotState, start_event, step, step_command
+from sapientino_sim.maps import COLOUR_NAMES, SEED_MAPS, load_map, parse_map
+from sapientino_sim.vector_sim import VectorSim
+
+
+def code(grid, event):
+    return -1 if event is None else grid.colour_names.index(event)
+
+
+@pytest.mark.parametrize('name', sorted(SEED_MAPS))
+def test_vector_equals_scalar_on_random_action_sequences(name):
+    grid = load_map(name)
+    dyn = Dynamics()
+    rng = np.random.default_rng(sorted(SEED_MAPS).index(name))
+    n = 64
+    sim = VectorSim(grid, dyn, n)
+    x, y, theta = sim.random_starts(rng, n)
+    start_codes = sim.reset(np.arange(n), x, y, theta)
+    states = [RobotState(float(x[i]), float(y[i]), float(theta[i]), 0.0) for i in range(n)]
+    assert start_codes.tolist() == [code(grid, start_event(grid, s)) for s in states]
+    events = 0
+    for _ in range(250):
+        actions = rng.integers(0, 5, n)
+        codes = sim.step(actions)
+        for i in range(n):
+            states[i], event = step(grid, dyn, states[i], int(actions[i]))
+            assert codes[i] == code(grid, event)
+            s = states[i]
+            assert (s.x, s.y, s.theta_deg, s.v) == (sim.x[i], sim.y[i], sim.theta_deg[i],
+                                                    sim.v[i])
+            events += event is not None
+    assert events > 0                          # the sequences do reach coloured cells
+
+
+def test_vector_equals_scalar_for_continuous_commands():
+    grid = load_map('map3_hard')
+    dyn = Dynamics(turn_deg=17.0, v_max=0.9)
+    rng = np.random.default_rng(7)
+    n = 32
+    sim = VectorSim(grid, dyn, n)
+    states = [RobotState(2.0, 2.0, 90.0, 0.0)] * n
+    for _ in range(120):
+        dtheta = rng.uniform(-40, 40, n)
+        v_cmd = rng.uniform(-0.2, 1.2, n)
+        codes = sim.step_command(dtheta, v_cmd)
+        for i in range(n):
+            states[i], event = step_command(grid, dyn, states[i], float(dtheta[i]),
+                                            float(v_cmd[i]))
+            assert codes[i] == code(grid, event)
+            s = states[i]
+            assert (s.x, s.y, s.theta_deg, s.v) == (sim.x[i], sim.y[i], sim.theta_deg[i],
+                                                    sim.v[i])
+
+
+def test_colour_codes_index_the_sorted_legend():
+    grid = parse_map('|    |\n|    |\n|  y |\n', initial_cell=(2, 0))
+    sim = VectorSim(grid, Dynamics(v_max=1.0), 2)
+    sim.reset([0, 1], [2.0, 0.0], [1.0, 0.0], [270.0, 0.0])
+    codes = sim.step_command(0.0, [1.0, 0.0])
+    assert codes.tolist() == [COLOUR_NAMES.index('yellow'), -1]
+    assert grid.colour_names[codes[0]] == 'yellow'
+
+
+def test_random_starts_are_free_uncoloured_cells_and_turn_multiples():
+    grid = load_map('map3_hard')
+    dyn = Dynamics(turn_deg=45.0)
+    sim = VectorSim(grid, dyn, 1)
+    x, y, theta = sim.random_starts(np.random.default_rng(0), 2000)
+    cells = set(zip(x.astype(int).tolist(), y.astype(int).tolist()))
+    allowed = {c for c in grid.free_cells() if grid.colour_at(*c) is None}
+    assert cells == allowed                    # every allowed cell drawn, nothing else
+    assert set(theta.tolist()) == {45.0 * k for k in range(8)}
+    assert math.isclose(float(np.mean(theta)), 157.5, abs_tol=10.0)
+
+
+def test_bad_actions_are_refused():
+    sim = VectorSim(load_map('map1_easy'), Dynamics(), 3)
+    with pytest.raises(ValueError, match='shape'):
+        sim.step([0, 1])
+    with pytest.raises(ValueError, match='0..4'):
+        sim.step([0, 1, 5])
