@@ -1,0 +1,137 @@
+#!/usr/bin/env python3
+"""A minimal third-party robot that speaks the Sapientino contract, using none of our packages.
+
+It stands for "your robot": it subscribes ``cmd_vel`` (geometry_msgs/Twist) and publishes
+``odom`` (nav_msgs/Odometry, frame ``odom`` -> ``base_link``) and ``colour`` (std_msgs/String, only
+when the robot enters a coloured cell), in real time on a timer, like a robot with a floor-colour
+sensor. Its motion model is written here from the contract (unicycle with the Twist held between
+control messages), not imported, so the agent is tested against an independent implementation.
+
+    python3 examples/third_party_robot.py --map-file my.map --rate 10 --time-scale 10
+
+``--time-scale`` runs the model faster than the wall clock (10 = ten model seconds per wall
+second) so tests finish quickly; a real robot runs at 1.
+
+The map is only used to know where colours and walls are, as a floor sensor and bumpers would.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import rclpy
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import String
+
+COLOURS = {'r': 'red', 'g': 'green', 'b': 'blue', 'y': 'yellow', 'p': 'pink', 'o': 'orange'}
+MAP2_EASY = ['b        ', '         ', '         ', '        g']
+
+
+def read_map(path: str | None) -> list[str]:
+    if path is None:
+        return MAP2_EASY
+    rows = []
+    with open(path, encoding='utf-8') as handle:
+        for line in handle:
+            line = line.rstrip('\n')
+            if line.startswith('|') and line.endswith('|'):
+                rows.append(line[1:-1])
+    return rows
+
+
+class ThirdPartyRobot(Node):
+    """Unicycle robot on a grid: x right, y up (REP-103), 1 cell = 1 m."""
+
+    def __init__(self, rows: list[str], start_col: int, start_row: int, rate_hz: float,
+                 time_scale: float) -> None:
+        super().__init__('third_party_robot')
+        self.rows = rows
+        self.n_rows, self.n_cols = len(rows), len(rows[0])
+        self.x, self.y = float(start_col), float(self.n_rows - 1 - start_row)
+        self.yaw, self.v, self.yaw_rate = math.pi / 2, 0.0, 0.0
+        self.cmd = Twist()
+        self.dt = time_scale / rate_hz  # model seconds per timer tick
+        self.sim_time_ns = 0
+        self.cell = self.cell_of(self.x, self.y)
+        self.odom_pub = self.create_publisher(Odometry, 'odom', 10)
+        self.colour_pub = self.create_publisher(String, 'colour', 10)
+        self.create_subscription(Twist, 'cmd_vel', self.on_cmd_vel, 10)
+        self.create_timer(1.0 / rate_hz, self.tick)
+
+    def cell_of(self, x: float, y: float) -> tuple[int, int]:
+        return round(x), self.n_rows - 1 - round(y)  # (column, row)
+
+    def char_at(self, cell: tuple[int, int]) -> str:
+        col, row = cell
+        if not (0 <= col < self.n_cols and 0 <= row < self.n_rows):
+            return '#'
+        return self.rows[row][col]
+
+    def on_cmd_vel(self, msg: Twist) -> None:
+        if all(math.isfinite(v) for v in (msg.linear.x, msg.angular.z)):
+            self.cmd = msg
+
+    def tick(self) -> None:
+        self.yaw_rate = self.cmd.angular.z
+        self.yaw = math.atan2(math.sin(self.yaw + self.yaw_rate * self.dt),
+                              math.cos(self.yaw + self.yaw_rate * self.dt))
+        self.v = min(max(self.cmd.linear.x, 0.0), 0.4)
+        nx = self.x + self.v * self.dt * math.cos(self.yaw)
+        ny = self.y + self.v * self.dt * math.sin(self.yaw)
+        cell = self.cell_of(nx, ny)
+        if self.char_at(cell) == '#':
+            self.v = 0.0  # bumper: stay
+        else:
+            clamped_x = min(max(nx, 0.0), self.n_cols - 1.0)
+            clamped_y = min(max(ny, 0.0), self.n_rows - 1.0)
+            if (clamped_x, clamped_y) != (nx, ny):
+                self.v = 0.0
+            self.x, self.y = clamped_x, clamped_y
+            if cell != self.cell and self.char_at(cell) in COLOURS:
+                self.colour_pub.publish(String(data=COLOURS[self.char_at(cell)]))
+            self.cell = cell
+        self.sim_time_ns += int(self.dt * 1e9)
+        self.publish_odom()
+
+    def publish_odom(self) -> None:
+        msg = Odometry()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = 'odom'
+        msg.child_frame_id = 'base_link'
+        msg.pose.pose.position.x = self.x
+        msg.pose.pose.position.y = self.y
+        msg.pose.pose.orientation.z = math.sin(self.yaw / 2)
+        msg.pose.pose.orientation.w = math.cos(self.yaw / 2)
+        msg.twist.twist.linear.x = self.v
+        msg.twist.twist.angular.z = self.yaw_rate
+        self.odom_pub.publish(msg)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--map-file', default=None, help='ASCII map (default: map2_easy)')
+    parser.add_argument('--start', default='2,2', help='start cell COL,ROW (default: 2,2)')
+    parser.add_argument('--rate', type=float, default=1.0, help='odometry rate, Hz')
+    parser.add_argument('--time-scale', type=float, default=1.0,
+                        help='model seconds per wall second (1 = real time)')
+    args, ros_args = parser.parse_known_args(argv)
+    col, row = (int(v) for v in args.start.split(','))
+    rclpy.init(args=[sys.argv[0], *ros_args])
+    node = ThirdPartyRobot(read_map(args.map_file), col, row, args.rate, args.time_scale)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
