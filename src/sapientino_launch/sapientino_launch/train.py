@@ -75,6 +75,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def check_map(map_arg: str) -> None:
+    """Fail before any node starts if the map does not load (the message names file and line)."""
+    from sapientino_sim.maps import load_map
+
+    try:
+        load_map(map_arg)
+    except (OSError, ValueError) as error:
+        raise SystemExit(f'./run.sh: --map {map_arg}: {error}') from None
+
+
 def seed_task(map_arg: str) -> str:
     from sapientino_sim.maps import SEED_TASKS
 
@@ -158,6 +168,10 @@ def print_summary(layout: Layout, wall_s: float) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    check_map(args.map)
+    if Path(args.map).is_file():
+        args.map = str(Path(args.map).resolve())  # the nodes may run from another directory
+    robot_namespaces(args.robots)
     task = args.task or seed_task(args.map)
     stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
     map_label = Path(args.map).stem
