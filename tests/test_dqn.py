@@ -1,0 +1,169 @@
+"""crm_agent.dqn and crm_agent.learner: targets, the update step, schedules, the chain task."""
+
+import argparse
+
+import numpy as np
+import pytest
+import torch
+
+from crm_agent.dqn import (DQNConfig, add_config_arguments, config_from_args, epsilon_at,
+                           field_help, td_target, update, update_target)
+from crm_agent.learner import Learner
+from crm_agent.network import GatedExpertQNetwork
+from crm_agent.replay_buffer import Batch, Transitions
+
+torch.set_num_threads(1)
+
+CHAIN = 5       # positions 0..4; reaching 4 is the goal (terminal, reward 1)
+RIGHT = 1       # FORWARD moves right, LEFT (0) moves left (not below 0), the others stay
+GAMMA = 0.9
+
+
+def chain_step(position: np.ndarray, action: np.ndarray):
+    nxt = np.where(action == RIGHT, position + 1,
+                   np.where(action == 0, np.maximum(position - 1, 0), position))
+    done = nxt == CHAIN - 1
+    return nxt, done.astype(np.float32), done.astype(np.float32)
+
+
+def one_hot(position: np.ndarray) -> np.ndarray:
+    return np.eye(CHAIN, dtype=np.float32)[position]
+
+
+def all_chain_transitions() -> Transitions:
+    pos, act = np.meshgrid(np.arange(CHAIN - 1), np.arange(5), indexing='ij')
+    pos, act = pos.ravel(), act.ravel()
+    nxt, reward, terminal = chain_step(pos, act)
+    zeros = np.zeros_like(pos)
+    return Transitions(one_hot(pos), zeros, act, reward, one_hot(nxt), zeros, terminal)
+
+
+def test_update_learns_the_chain_values():
+    config = DQNConfig(hidden=32, gamma=GAMMA, learning_rate=3e-3, batch_size=20,
+                       learning_starts=0, tau=0.05, buffer_size=100)
+    learner = Learner(CHAIN, 1, config, seed=0)
+    for _ in range(20):
+        learner.buffer.add_batch(all_chain_transitions())
+    learner.env_steps = 1500
+    learner.train_due()
+    assert learner.updates == 1501
+    q = learner.q_values(one_hot(np.arange(CHAIN - 1)), np.zeros(CHAIN - 1, dtype=np.int64))
+    expected_right = GAMMA ** (CHAIN - 2 - np.arange(CHAIN - 1))
+    np.testing.assert_allclose(q[:, RIGHT], expected_right, atol=0.05)
+    assert np.all(q.argmax(axis=1) == RIGHT)
+
+
+def test_learner_loop_solves_the_chain_from_experience():
+    """act -> environment -> observe, the way the trainer and the node drive the learner."""
+    config = DQNConfig(hidden=32, gamma=GAMMA, batch_size=32, learning_starts=50,
+                       epsilon_decay_steps=400, tau=0.05, buffer_size=2000)
+    learner = Learner(CHAIN, 1, config, seed=1)
+    position = np.zeros(4, dtype=np.int64)
+    u = np.zeros(4, dtype=np.int64)
+    for _ in range(300):
+        action = learner.act(one_hot(position), u)
+        nxt, reward, terminal = chain_step(position, action)
+        learner.observe(Transitions(one_hot(position), u, action, reward, one_hot(nxt), u,
+                                    terminal), env_steps=4)
+        position = np.where(terminal > 0, 0, nxt)
+    assert learner.env_steps == 1200 and learner.updates == 1200 - 50 + 1
+    greedy = learner.act(one_hot(np.arange(CHAIN - 1)), np.zeros(4, np.int64), greedy=True)
+    assert np.all(greedy == RIGHT)
+
+
+def batch_of(reward, terminal, next_state=0):
+    b = len(reward)
+    return Batch(obs=torch.full((b, 3), 0.5), dfa_state=torch.zeros(b, dtype=torch.long),
+                 action=torch.zeros(b, dtype=torch.long), reward=torch.tensor(reward),
+                 next_obs=torch.ones(b, 3), next_dfa_state=torch.full((b,), next_state),
+                 terminal=torch.tensor(terminal))
+
+
+def test_double_dqn_target_and_terminal_mask():
+    torch.manual_seed(0)
+    online = GatedExpertQNetwork(3, 2, 5, 8)
+    target = GatedExpertQNetwork(3, 2, 5, 8)
+    batch = batch_of([1.0, 1.0], [0.0, 1.0], next_state=1)
+    config = DQNConfig(gamma=0.5, double_dqn=True)
+    with torch.no_grad():
+        a_star = online(batch.next_obs, batch.next_dfa_state).argmax(1)
+        value = target(batch.next_obs, batch.next_dfa_state)[torch.arange(2), a_star]
+    got = td_target(online, target, batch, config)
+    assert got[0] == pytest.approx(1.0 + 0.5 * float(value[0]))
+    assert got[1] == pytest.approx(1.0)  # terminal: no bootstrap
+    plain = td_target(online, target, batch, DQNConfig(gamma=0.5, double_dqn=False))
+    with torch.no_grad():
+        best = target(batch.next_obs, batch.next_dfa_state).max(1).values
+    assert plain[0] == pytest.approx(1.0 + 0.5 * float(best[0]))
+
+
+def test_update_changes_only_the_active_expert_and_clips():
+    torch.manual_seed(0)
+    online = GatedExpertQNetwork(3, 2, 5, 8)
+    target = GatedExpertQNetwork(3, 2, 5, 8)
+    before = {k: v.clone() for k, v in online.state_dict().items()}
+    optim = torch.optim.SGD(online.parameters(), lr=0.1)
+    info = update(online, target, optim, batch_of([100.0] * 4, [1.0] * 4), DQNConfig(
+        max_grad_norm=0.5))
+    assert info.td_loss > 0
+    assert torch.equal(online.w1[1], before['w1'][1])  # expert 1 saw no data
+    assert not torch.equal(online.w1[0], before['w1'][0])
+    step = torch.cat([(online.state_dict()[k] - before[k]).ravel() for k in before])
+    assert step.norm() <= 0.1 * 0.5 + 1e-6  # lr * clipped gradient norm
+
+
+def test_target_update_hard_and_polyak():
+    torch.manual_seed(0)
+    online, target = GatedExpertQNetwork(3, 2, 5, 4), GatedExpertQNetwork(3, 2, 5, 4)
+    old = target.w1.detach().clone()
+    update_target(online, target, tau=0.25)
+    torch.testing.assert_close(target.w1, 0.25 * online.w1 + 0.75 * old)
+    update_target(online, target, tau=1.0)
+    assert torch.equal(target.w1, online.w1)
+
+
+def test_epsilon_schedule_and_training_schedule():
+    config = DQNConfig(epsilon_start=1.0, epsilon_end=0.1, epsilon_decay_steps=100,
+                       learning_starts=10, train_every=4, gradient_steps=3)
+    assert epsilon_at(config, 0) == 1.0
+    assert epsilon_at(config, 50) == pytest.approx(0.55)
+    assert epsilon_at(config, 1000) == pytest.approx(0.1)
+    learner = Learner(3, 1, config)
+    learner.buffer.add_batch(Transitions(np.zeros((1, 3), np.float32), np.zeros(1, np.int64),
+                                         np.zeros(1, np.int64), np.zeros(1, np.float32),
+                                         np.zeros((1, 3), np.float32), np.zeros(1, np.int64),
+                                         np.zeros(1, np.float32)))
+    learner.env_steps = 9
+    assert learner.updates_due() == 0
+    learner.env_steps = 10
+    assert learner.updates_due() == 3
+    learner.env_steps = 21  # rounds at 10, 14, 18
+    assert learner.updates_due() == 9
+
+
+def test_greedy_act_does_not_consume_randomness():
+    learner = Learner(3, 2, DQNConfig())
+    state = learner.rng.bit_generator.state
+    learner.act(np.zeros((4, 3), np.float32), np.zeros(4, np.int64), greedy=True)
+    assert learner.rng.bit_generator.state == state
+
+
+def test_config_flags_have_docstring_help_and_round_trip():
+    helps = field_help()
+    assert set(helps) == set(DQNConfig().to_dict())
+    assert 'Adam' in helps['learning_rate']
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser)
+    args = parser.parse_args(['--learning-rate', '0.01', '--double-dqn', 'false',
+                              '--gradient-steps', '4'])
+    config = config_from_args(args)
+    assert config.learning_rate == 0.01 and config.double_dqn is False
+    assert config.gradient_steps == 4
+    assert DQNConfig.from_dict(config.to_dict()) == config
+
+
+def test_bad_hyperparameters_are_named():
+    with pytest.raises(ValueError, match='gamma'):
+        DQNConfig(gamma=1.5).validate()
+    with pytest.raises(ValueError, match='unknown DQN hyperparameter.*lr'):
+        DQNConfig.from_dict({'lr': 0.1})
