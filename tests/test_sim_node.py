@@ -182,3 +182,82 @@ def test_invalid_start_parameters_exit_non_zero_naming_the_parameter(ros_graph):
     for proc, text in zip(procs, expected):
         assert proc.popen.wait(timeout=30) == 2
         assert text in tail(proc.log_path), tail(proc.log_path)
+
+
+# -- the node's rclpy-free core (sapientino_sim.simulator) and the Foxglove layout ----------
+
+def test_config_errors_name_the_parameter(tmp_path):
+    import pytest
+
+    from sapientino_sim.simulator import ConfigError, SimConfig
+
+    bad = tmp_path / 'bad.txt'
+    bad.write_text('|  |\n|  z|\n')
+    cases = [({'rate': 0.0}, 'rate'), ({'seed': -1}, 'seed'), ({'turn_deg': float('nan')},
+             'turn_deg'), ({'initial_cell': (1,)}, 'initial_cell'), ({'map': str(bad)}, 'map'),
+             ({'random_start': 'yes'}, 'random_start'), ({'dt': 'x'}, 'dt'),
+             ({'colour': 1}, 'colour')]
+    for values, name in cases:
+        with pytest.raises(ConfigError, match=f"invalid parameter '{name}'"):
+            SimConfig().with_values(values)
+    with pytest.raises(ConfigError, match=r"bad\.txt:2:4: unknown cell character 'z'"):
+        SimConfig().with_values({'map': str(bad)})
+    with pytest.raises(ConfigError, match="'random_start'.*no free uncoloured"):
+        SimConfig().with_values({'map': str(_write(tmp_path, '|rg|\n|bb|\n|yy|\n')),
+                                 'initial_cell': (0, 0), 'random_start': True})
+
+
+def _write(tmp_path, text):
+    path = tmp_path / 'map.txt'
+    path.write_text(text)
+    return path
+
+
+def test_twist_checks_reject_non_finite_and_clamp_absurd_values():
+    from sapientino_sim.dynamics import Dynamics, RobotState
+    from sapientino_sim.simulator import twist_command
+
+    dyn, state = Dynamics(), RobotState(1.0, 1.0, 90.0, 0.3)
+    command = twist_command(dyn, state, float('nan'), 0.0)
+    assert (command.dtheta_deg, command.v_cmd) == (0.0, 0.3) and 'non-finite' in command.problem
+    command = twist_command(dyn, state, 0.2, 1e9)
+    assert command.dtheta_deg == 360.0 and 'angular.z' in command.problem
+    command = twist_command(dyn, state, -1e300, 0.0)
+    assert command.v_cmd == -1e3 and 'linear.x' in command.problem
+    command = twist_command(dyn, state, 0.4, math.radians(30))
+    assert command.problem is None and round(command.dtheta_deg, 9) == 30.0
+
+
+def test_simulator_episodes_time_and_seeded_random_starts():
+    from sapientino_sim.simulator import SimConfig, Simulator
+
+    sim = Simulator(SimConfig(map='map3_hard', random_start=True, seed=4))
+    starts = []
+    for _ in range(6):
+        assert sim.reset() is None                  # random starts are never on a colour
+        starts.append(sim.state)
+        sim.step(0.0, 0.1)
+    assert sim.episode == 6 and sim.step_index == 1 and sim.sim_time_ns == 6_000_000_000
+    again = Simulator(SimConfig(map='map3_hard', random_start=True, seed=4))
+    assert [again.reset() or again.state for _ in range(6)] == starts
+    assert len(set(starts)) > 1
+    # a change takes effect at the next reset
+    sim.reconfigure(sim.config.with_values({'random_start': False, 'initial_theta_deg': 0.0}))
+    sim.step(0.0, 0.1)
+    sim.reset()
+    assert (sim.state.x, sim.state.y, sim.state.theta_deg) == (2.0, 2.0, 0.0)
+
+
+def test_foxglove_layout_shows_the_map_odometry_and_plots():
+    from pathlib import Path
+
+    layout = json.loads((Path(__file__).parents[1] / 'foxglove' / 'sapientino_layout.json')
+                        .read_text())
+    panels = layout['configById']
+    three_d = next(v for k, v in panels.items() if k.startswith('3D!'))
+    assert three_d['followTf'] == 'odom'
+    assert {'/map', '/map_markers', '/odom'} <= set(three_d['topics'])
+    plotted = {p['value'] for k, v in panels.items() if k.startswith('Plot!') for p in v['paths']}
+    assert plotted == {'/odom.twist.twist.linear.x', '/dfa/state.data', '/dfa/reward.data'}
+    text = json.dumps(layout['layout'])
+    assert all(panel_id in text for panel_id in panels)        # every panel is placed
