@@ -55,15 +55,16 @@ def decision_states(n_states: int, accepting: Sequence[int],
     return np.array([u for u in range(n_states) if u not in terminal], dtype=np.int64)
 
 
-def tables_from_task(task, accepting: Sequence[int],
-                     failure: Sequence[int]) -> CounterfactualTables:
-    """Wrap ``automaton_monitor.task.Task``'s numpy tables (``next_state[u, sym]`` ...)."""
-    next_state = np.asarray(task.next_state, dtype=np.int64)
+def tables_from_task(task) -> CounterfactualTables:
+    """Wrap ``automaton_monitor.task.Task``'s numpy tables (``next_state[u, sym]`` ...).
+
+    The decision states are the task's non-terminal states (``~task.is_terminal_state``).
+    """
     return CounterfactualTables(
-        next_state=next_state,
+        next_state=np.asarray(task.next_state, dtype=np.int64),
         reward=np.asarray(task.reward, dtype=np.float32),
         terminal=np.asarray(task.terminal, dtype=bool),
-        decision_states=decision_states(next_state.shape[0], accepting, failure))
+        decision_states=np.flatnonzero(~np.asarray(task.is_terminal_state)).astype(np.int64))
 
 
 def crm_from_tables(obs: np.ndarray, dfa_state: np.ndarray, action: np.ndarray,

@@ -79,3 +79,14 @@ def odometry_features(x_ros: float, y_ros: float, yaw: float, v: float,
     """Features of one robot (metres, radians, m/s) -> float32 [6]; see the module table."""
     return odometry_features_batch(np.array([x_ros]), np.array([y_ros]), np.array([yaw]),
                                    np.array([v]), extent)[0]
+
+
+def map_state_features(x: np.ndarray, y: np.ndarray, theta_deg: np.ndarray, v: np.ndarray,
+                       extent: Extent) -> np.ndarray:
+    """Features from simulator map coordinates (column, row, heading degrees, m/s) -> [B, 6].
+
+    The headless path's shortcut for what a node reads from ``odom``: ``x_ros = column``,
+    ``y_ros = (height - 1) - row``, ``yaw = radians(theta_deg)`` (docs/interfaces.md).
+    """
+    y_ros = (extent.height - 1) - np.asarray(y, dtype=np.float64)
+    return odometry_features_batch(x, y_ros, np.radians(theta_deg), v, extent)

@@ -1,0 +1,400 @@
+"""Headless trainer: the fast training path (issue 7). No ROS here.
+
+The same cores as the ROS graph -- ``sapientino_sim.vector_sim.VectorSim`` for the robots,
+``automaton_monitor.task.Task`` for the DFA and reward, :class:`crm_agent.learner.Learner` for
+the agent -- without DDS in between: N robots are stepped at once in numpy, CRM relabels every
+step from the task's tables, and the learner trains on the same schedule as in ``agent_node``
+(counted in environment steps of all robots together). Checkpoints have the same format as the
+node's and load in ``agent_node`` unchanged.
+
+Every ``eval_every`` finished training episodes it runs the greedy evaluation of
+:mod:`crm_agent.evaluation` (100 random starts + the fixed start) and keeps the best checkpoint.
+
+    train_headless --map map2_easy --episodes 100 --seed 0 --run-dir runs/headless_map2
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from crm_agent.crm import crm_from_tables, tables_from_task
+from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
+from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
+from crm_agent.features import OBS_DIM, Extent, map_state_features
+from crm_agent.learner import Learner
+from crm_agent.learning_curve import plot_learning_curve
+from crm_agent.run_log import RunLog
+from crm_agent.twist import Action
+
+#: Defaults of the fast path, chosen by measurement (docs/crm_agent.md): several robots with
+#: exploring starts, several gradient steps per batch of robot steps.
+HEADLESS_DEFAULTS = DQNConfig()
+
+
+@dataclass
+class TrainerOptions:
+    """What to train on and how the run is organised (the DQN itself is in DQNConfig)."""
+
+    map: str = 'map2_easy'
+    """seed map name or path to a map file"""
+    task: str = ''
+    """LDLf/LTLf formula or colour list; empty = the map's seed task"""
+    episodes: int = 100
+    """training episodes, all robots together"""
+    seed: int = 0
+    """seed of the network initialisation, exploration, sampling and training starts"""
+    crm: bool = True
+    """counterfactual experiences for every DFA state (off: only the real transition)"""
+    robots: int = 8
+    """robots stepped at once"""
+    random_start: bool = True
+    """training episodes start on random free uncoloured cells and headings"""
+    max_episode_steps: int = 500
+    """time limit of an episode in steps (not a terminal state for the learner)"""
+    eval_every: int = 10
+    """greedy evaluation every this many finished training episodes (0 = only at the end)"""
+    eval_starts: int = 100
+    """random starts of each evaluation (plus the fixed start)"""
+    eval_seed: int = EVAL_SEED
+    """seed of the evaluation starts (the same for every run)"""
+    shaping: str = 'potential'
+    """reward shaping of the task: potential, none or seed_advance"""
+    stop_after_solved: int = 0
+    """stop after this many consecutive solved evaluations (0 = run all episodes)"""
+    run_dir: str = ''
+    """output folder (episodes.csv, evaluations.csv, tensorboard/, checkpoints/); empty = none"""
+    checkpoint: str = ''
+    """checkpoint to start from (network, optimiser, counters, buffer if stored)"""
+    save_buffer: bool = False
+    """store the replay buffer in checkpoints/last.pt (for an exact resume)"""
+    tensorboard: bool = True
+    """write TensorBoard events under run_dir/tensorboard"""
+    quiet: bool = False
+    """no progress lines"""
+
+
+@dataclass
+class TrainResult:
+    """Numbers of a finished run (also written to summary.json)."""
+
+    episodes: int
+    env_steps: int
+    updates: int
+    wall_s: float
+    sps: float
+    training_success_rate: float
+    evaluations: list[dict] = field(default_factory=list)
+    best: dict | None = None
+    first_solved_episode: int | None = None
+    first_solved_env_steps: int | None = None
+    solved_from_episode: int | None = None
+    """earliest evaluation from which every later evaluation is solved (None if the last isn't)"""
+    best_checkpoint: str | None = None
+    last_checkpoint: str | None = None
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def seed_task_string(map_name: str) -> str:
+    from sapientino_sim.maps import SEED_TASKS
+
+    if map_name not in SEED_TASKS:
+        raise ValueError(f'--task is required for map {map_name!r} (not a seed map)')
+    return ','.join(SEED_TASKS[map_name])
+
+
+def _better(result: EvalResult, best: dict | None) -> bool:
+    if best is None:
+        return True
+    if result.success_rate != best['success_rate']:
+        return result.success_rate > best['success_rate']
+    return result.mean_length < best['mean_length']
+
+
+class HeadlessTrainer:
+    """One training run; :meth:`run` returns a :class:`TrainResult`."""
+
+    def __init__(self, options: TrainerOptions, config: DQNConfig) -> None:
+        from automaton_monitor.shaping import RewardSettings
+        from automaton_monitor.task import Task
+        from sapientino_sim.dynamics import Dynamics
+        from sapientino_sim.maps import load_map
+        from sapientino_sim.vector_sim import VectorSim
+
+        if options.robots < 1 or options.episodes < 1 or options.max_episode_steps < 1:
+            raise ValueError('robots, episodes and max_episode_steps must be positive')
+        self.options = options
+        self.config = config
+        self.grid = load_map(options.map)
+        self.task_string = options.task or seed_task_string(options.map)
+        # The potential-based shaping keeps the optimal policy only with the learner's gamma.
+        self.task = Task.from_task_string(
+            self.task_string, RewardSettings(shaping=options.shaping, gamma=config.gamma))
+        self.description = self.task.to_description()
+        self.dyn = Dynamics()
+        self.extent = Extent(self.grid.cols, self.grid.rows, self.dyn.v_max)
+        self.tables = tables_from_task(self.task)
+        if options.checkpoint:
+            loaded = load_checkpoint(options.checkpoint, config=config)
+            if loaded.learner.n_dfa_states != self.task.n_states:
+                raise ValueError(f'checkpoint {options.checkpoint} has '
+                                 f'{loaded.learner.n_dfa_states} DFA states, the task '
+                                 f'{self.task_string!r} has {self.task.n_states}')
+            self.learner = loaded.learner
+        else:
+            self.learner = Learner(OBS_DIM, self.task.n_states, config, options.seed)
+        self.sim = VectorSim(self.grid, self.dyn, options.robots)
+        # Colour code (-1 = none, else index into colour_names) -> task symbol (0 = no event).
+        self.symbol_of_code = np.append(
+            self.task.symbol_index_for_colours(self.grid.colour_names), 0)
+        self.start_rng = np.random.default_rng([options.seed, 1])  # own stream for the starts
+        self.log = RunLog(options.run_dir or None, options.tensorboard)
+        self.checkpoint_dir = Path(options.run_dir) / 'checkpoints' if options.run_dir else None
+
+    # -- episodes -----------------------------------------------------------------------------
+
+    def _start(self, robots: np.ndarray) -> None:
+        """Begin new episodes on ``robots`` while the episode budget lasts; idle the rest."""
+        for robot in robots:
+            if self.started >= self.options.episodes:
+                self.active[robot] = False
+                continue
+            if self.options.random_start:
+                x, y, theta = self.sim.random_starts(self.start_rng, 1)
+            else:
+                col, row = self.grid.initial_cell
+                x, y, theta = np.array([float(col)]), np.array([float(row)]), np.array([90.0])
+            code = self.sim.reset([robot], x, y, theta)[0]
+            symbol = self.symbol_of_code[code]
+            if self.task.terminal[self.task.initial, symbol]:
+                raise ValueError(f'{self.grid.source}: the start cell already ends the task '
+                                 f'{self.task_string!r}')
+            self.u[robot] = self.task.next_state[self.task.initial, symbol]
+            self.length[robot] = 0
+            self.ret[robot] = 0.0
+            self.active[robot] = True
+            self.started += 1
+
+    def _evaluate(self, wall_start: float) -> EvalResult:
+        learner = self.learner
+        result = evaluate(lambda obs, u: learner.act(obs, u, greedy=True), self.grid, self.task,
+                          self.dyn, self.options.eval_starts, self.options.eval_seed,
+                          self.options.max_episode_steps)
+        row = {'episode': self.finished, 'env_steps': learner.env_steps,
+               'updates': learner.updates, **result.to_dict(),
+               'wall_s': round(time.monotonic() - wall_start, 3)}
+        self.evaluations.append(row)
+        self.log.evaluation(row)
+        if result.solved:
+            self.solved_streak += 1
+            if self.first_solved is None:
+                self.first_solved = (self.finished, learner.env_steps)
+        else:
+            self.solved_streak = 0
+        if _better(result, self.best):
+            self.best = row
+            if self.checkpoint_dir is not None:
+                self.best_path = save_checkpoint(
+                    self.checkpoint_dir / 'best.pt', learner, self.description, self.extent,
+                    self.options.map, self._metadata(row), include_buffer=False)
+        if not self.options.quiet:
+            recent = self.successes[-20:]
+            elapsed = time.monotonic() - wall_start
+            print(f'episode {self.finished:4d}/{self.options.episodes}  env steps '
+                  f'{learner.env_steps:7d}  eps {learner.epsilon:.2f}  train success (last '
+                  f'{len(recent)}) {np.mean(recent) if recent else 0:.0%}  eval success '
+                  f'{result.success_rate:.0%}  mean len {result.mean_length:.1f}  fixed start '
+                  f'{result.fixed_start_length if result.fixed_start_success else "fail"}  '
+                  f'SPS {learner.env_steps / max(elapsed, 1e-9):.0f}', flush=True)
+        return result
+
+    def _metadata(self, evaluation: dict | None = None) -> dict:
+        return {'source': 'headless_trainer', 'task': self.task_string, 'crm': self.options.crm,
+                'random_start': self.options.random_start, 'robots': self.options.robots,
+                'seed': self.options.seed, 'episodes': self.finished,
+                'evaluation': evaluation}
+
+    # -- the loop -----------------------------------------------------------------------------
+
+    def run(self) -> TrainResult:
+        options, learner, task, sim = self.options, self.learner, self.task, self.sim
+        n = options.robots
+        self.u = np.zeros(n, dtype=np.int64)
+        self.length = np.zeros(n, dtype=np.int64)
+        self.ret = np.zeros(n, dtype=np.float64)
+        self.active = np.zeros(n, dtype=bool)
+        self.started = self.finished = 0
+        self.successes: list[float] = []
+        self.evaluations: list[dict] = []
+        self.best: dict | None = None
+        self.best_path: Path | None = None
+        self.first_solved: tuple[int, int] | None = None
+        self.solved_streak = 0
+        start_env_steps = learner.env_steps
+        wall_start = time.monotonic()
+        last_eval_block = 0
+        self._start(np.arange(n))
+        obs = map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, self.extent)
+        while self.finished < options.episodes:
+            idx = np.flatnonzero(self.active)
+            actions = np.full(n, int(Action.NOP), dtype=np.int64)
+            actions[idx] = learner.act(obs[idx], self.u[idx])
+            symbol = self.symbol_of_code[sim.step(actions)]
+            next_obs = map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, self.extent)
+            u, s = self.u[idx], symbol[idx]
+            infos = learner.observe(crm_from_tables(obs[idx], u, actions[idx], next_obs[idx], s,
+                                                    self.tables, options.crm), len(idx))
+            if infos and learner.updates % 100 < len(infos):
+                self.log.scalar('losses/td_loss', infos[-1].td_loss, learner.env_steps)
+                self.log.scalar('losses/q_values', infos[-1].q_mean, learner.env_steps)
+            terminal, success = task.terminal[u, s], task.success[u, s]
+            self.ret[idx] += task.reward[u, s]
+            self.length[idx] += 1
+            self.u[idx] = task.next_state[u, s]
+            ended_mask = terminal | (self.length[idx] >= options.max_episode_steps)
+            ended = idx[ended_mask]
+            for robot, ok in zip(ended, success[ended_mask]):
+                self.finished += 1
+                learner.episodes += 1
+                self.successes.append(float(ok))
+                self.log.episode({
+                    'episode': self.finished, 'robot': int(robot),
+                    'env_steps': learner.env_steps, 'updates': learner.updates,
+                    'length': int(self.length[robot]), 'return': float(self.ret[robot]),
+                    'success': bool(ok), 'epsilon': learner.epsilon, 'greedy': False,
+                    'wall_s': round(time.monotonic() - wall_start, 3)})
+            if len(ended):
+                self._start(ended)
+                next_obs[ended] = map_state_features(sim.x[ended], sim.y[ended],
+                                                     sim.theta_deg[ended], sim.v[ended],
+                                                     self.extent)
+                block = self.finished // options.eval_every if options.eval_every else 0
+                if block > last_eval_block and self.finished < options.episodes:
+                    last_eval_block = block
+                    self._evaluate(wall_start)
+                    if (options.stop_after_solved
+                            and self.solved_streak >= options.stop_after_solved):
+                        break
+                elapsed = time.monotonic() - wall_start
+                self.log.scalar('charts/SPS', (learner.env_steps - start_env_steps) /
+                                max(elapsed, 1e-9), learner.env_steps)
+            obs = next_obs
+        if not (options.stop_after_solved and self.solved_streak >= options.stop_after_solved):
+            self._evaluate(wall_start)
+        return self._finish(wall_start, start_env_steps)
+
+    def _finish(self, wall_start: float, start_env_steps: int) -> TrainResult:
+        learner = self.learner
+        wall = time.monotonic() - wall_start
+        last_path = None
+        if self.checkpoint_dir is not None:
+            last_path = save_checkpoint(self.checkpoint_dir / 'last.pt', learner,
+                                        self.description, self.extent, self.options.map,
+                                        self._metadata(self.evaluations[-1]),
+                                        include_buffer=self.options.save_buffer)
+        solved_from = None
+        for row in reversed(self.evaluations):
+            if not row['solved']:
+                break
+            solved_from = row['episode']
+        result = TrainResult(
+            episodes=self.finished, env_steps=learner.env_steps, updates=learner.updates,
+            wall_s=round(wall, 3),
+            sps=round((learner.env_steps - start_env_steps) / max(wall, 1e-9), 1),
+            training_success_rate=float(np.mean(self.successes)) if self.successes else 0.0,
+            evaluations=self.evaluations, best=self.best,
+            first_solved_episode=self.first_solved[0] if self.first_solved else None,
+            first_solved_env_steps=self.first_solved[1] if self.first_solved else None,
+            solved_from_episode=solved_from,
+            best_checkpoint=str(self.best_path) if self.best_path else None,
+            last_checkpoint=str(last_path) if last_path else None)
+        summary = {'map': self.options.map, 'task': self.task_string, 'crm': self.options.crm,
+                   'seed': self.options.seed, 'robots': self.options.robots,
+                   **{k: v for k, v in result.to_dict().items() if k != 'evaluations'},
+                   'config': self.config.to_dict()}
+        self.log.write_summary(summary)
+        self.log.close()
+        if self.options.run_dir:
+            plot_learning_curve(self.options.run_dir,
+                                title=f'{self.options.map}: {self.task_string} (headless)')
+        return result
+
+
+def train(options: TrainerOptions, config: DQNConfig | None = None) -> TrainResult:
+    """Run one headless training (importable; the CLI is a thin wrapper)."""
+    config = config or DQNConfig()
+    config.validate()
+    return HeadlessTrainer(options, config).run()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='train_headless',
+        description='Train the gated-expert DQN (+CRM) headless on many simulated robots at '
+                    'once; same cores and checkpoint format as agent_node.')
+    helps = _option_help()
+    for f in fields(TrainerOptions):
+        flag = '--' + f.name.replace('_', '-')
+        default = getattr(TrainerOptions(), f.name)
+        if isinstance(default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default,
+                                help=f'{helps[f.name]} (default: {default})')
+        else:
+            parser.add_argument(flag, type=type(default), default=default,
+                                help=f'{helps[f.name]} (default: {default!r})')
+    parser.add_argument('--threads', type=int, default=1,
+                        help='torch CPU threads (default: 1)')
+    add_config_arguments(parser, HEADLESS_DEFAULTS)
+    return parser
+
+
+def _option_help() -> dict[str, str]:
+    import ast
+    import inspect
+    import textwrap
+
+    body = ast.parse(textwrap.dedent(inspect.getsource(TrainerOptions))).body[0].body
+    return {node.target.id: str(nxt.value.value).strip() for node, nxt in zip(body, body[1:])
+            if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    torch.set_num_threads(max(1, args.threads))
+    options = TrainerOptions(**{f.name: getattr(args, f.name) for f in fields(TrainerOptions)})
+    try:
+        config = config_from_args(args)
+        result = train(options, config)
+    except (ValueError, OSError, CheckpointError) as exc:  # MapError, FormulaError: ValueError
+        print(f'train_headless: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('train_headless: interrupted', file=sys.stderr)
+        return 130
+    best = result.best or {}
+    print(f'done: {result.episodes} episodes, {result.env_steps} env steps, {result.updates} '
+          f'updates in {result.wall_s:.1f} s ({result.sps:.0f} env steps/s); best eval '
+          f'success {best.get("success_rate", math.nan):.0%} at episode '
+          f'{best.get("episode")}; first solved at episode {result.first_solved_episode}; '
+          f'solved from episode {result.solved_from_episode}')
+    if result.best_checkpoint:
+        print(f'best checkpoint: {result.best_checkpoint}')
+    if result.last_checkpoint:
+        print(f'last checkpoint: {result.last_checkpoint}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
