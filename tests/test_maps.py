@@ -93,3 +93,12 @@ def test_file_errors_name_the_path(tmp_path):
     with pytest.raises(MapError, match=rf'{path}:2:1: ragged'):
         load_map(path, initial_cell=(0, 0))
     assert issubclass(MapError, ValueError)
+
+
+def test_shipped_map_files_are_the_seed_maps():
+    from pathlib import Path
+
+    folder = Path(__file__).parents[1] / 'src' / 'sapientino_sim' / 'maps'
+    assert sorted(p.stem for p in folder.glob('*.txt')) == sorted(SEED_MAPS)
+    for name in SEED_MAPS:
+        assert load_map(folder / f'{name}.txt') == load_map(name)

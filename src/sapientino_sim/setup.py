@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'sapientino_sim'
@@ -9,6 +11,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # the seed maps as files: templates for one's own maps (map:=/path/to/file.txt)
+        ('share/' + package_name + '/maps', sorted(glob('maps/*.txt'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
