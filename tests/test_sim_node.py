@@ -164,6 +164,10 @@ def test_realtime_mode_steps_on_a_timer_and_publishes_only_events(ros_graph):
     assert not result.successful and "'map'" in result.reason
     assert set_param('v_max', 0.2).successful
     assert not set_param('mode', 'lockstep').successful
+    use_sim_time = SetParameters.Request(parameters=[Parameter(
+        name='use_sim_time', value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
+                                                  bool_value=False))])
+    assert g.call(client, use_sim_time).results[0].successful     # rclpy's own parameter
     g.check_alive()
 
 

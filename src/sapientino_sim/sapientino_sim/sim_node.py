@@ -146,7 +146,11 @@ class SimNode(Node):
 
     def on_set_parameters(self, params) -> SetParametersResult:
         """Check a runtime change; valid changes take effect at the next reset."""
-        changes = self._config_values({p.name: p.value for p in params})
+        # other parameters (use_sim_time, ...) are rclpy's, not ours to check
+        changes = self._config_values({p.name: p.value for p in params
+                                       if p.name in SimConfig.names()})
+        if not changes:
+            return SetParametersResult(successful=True)
         base = self.sim.pending or self.sim.config
         try:
             config = base.with_values(changes)

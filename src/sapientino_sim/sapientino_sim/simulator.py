@@ -11,7 +11,8 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from sapientino_sim.dynamics import (DEG2RAD, Dynamics, RobotState, command_from_twist,
-                                     round_turn, start_event, step_command)
+                                     round_turn, start_event, step_command,
+                                     wrap_degrees)
 from sapientino_sim.maps import GridMap, MapError, load_map
 from sapientino_sim.vector_sim import random_starts
 
@@ -163,8 +164,7 @@ class Simulator:
             x, y, theta = random_starts(self.grid, self.dyn, self.rng, 1)
             return RobotState(float(x[0]), float(y[0]), float(theta[0]), 0.0)
         col, row = self.grid.initial_cell
-        theta = self.config.initial_theta_deg % 360.0
-        return RobotState(float(col), float(row), 0.0 if theta >= 360.0 else theta, 0.0)
+        return RobotState(float(col), float(row), wrap_degrees(self.config.initial_theta_deg), 0.0)
 
     def reconfigure(self, config: SimConfig) -> None:
         """Take a checked configuration into use at the next :meth:`reset`."""
