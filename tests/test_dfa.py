@@ -1,4 +1,4 @@
-"""The task DFA: seed tasks, goal and failure, equivalence of LDLf / LTLf / shorthand, canonical form."""
+"""The task DFA: seed tasks, goal and failure, LDLf / LTLf / shorthand alike, canonical form."""
 
 import itertools
 import random
@@ -81,9 +81,8 @@ def test_ldlf_ltlf_and_shorthand_behave_the_same(k):
     ltlf, f2 = dfa_from_task_string(ltlf_sequence(colours))
     assert (f1.kind, f2.kind) == ('ldlf', 'ltlf')
     events = ('', 'pink') + colours
-    length = {1: 6, 2: 6, 3: 6, 4: 6}[k]
-    same_behaviour(shorthand, ldlf, events, length)
-    same_behaviour(shorthand, ltlf, events, length)
+    same_behaviour(shorthand, ldlf, events, 6)
+    same_behaviour(shorthand, ltlf, events, 6)
     # The canonical form is unique, so the plain data is identical too.
     assert shorthand == ldlf == ltlf
 

@@ -1,4 +1,4 @@
-"""monitor_node as a real process over DDS: lockstep records, reset, latched topics, realtime, bad input."""
+"""monitor_node over DDS: lockstep records, reset, latched topics, realtime, bad input."""
 
 import json
 
@@ -141,3 +141,46 @@ def test_bad_formula_stops_start_up_with_the_position(ros_graph):
     assert "parameter 'task'" in log
     assert 'line 1, column 14' in log
     assert 'F(blue & X F green' in log
+
+
+# -- the core behind the node (no ROS) -------------------------------------------------------
+
+def test_episode_monitor_lockstep_counts_every_message():
+    from automaton_monitor.monitor import EpisodeMonitor
+
+    monitor = EpisodeMonitor(Task.from_task_string('blue'), 'lockstep', ['blue', 'red'])
+    assert monitor.reset() == 1
+    records = [monitor.on_colour(e) for e in ['', 'red', 'pink', 'blue', '', 'blue']]
+    assert [r.step for r in records] == [0, 1, 2, 3, 4, 5]
+    assert [r.result.u_next for r in records] == [0, 0, 0, 1, 1, 1]
+    assert [r.result.terminal for r in records] == [False] * 3 + [True] * 3
+    assert [r.result.reward for r in records[4:]] == [0.0, 0.0]  # absorbing after the goal
+    assert monitor.is_unknown('pink') and not monitor.is_unknown('red')
+    assert monitor.is_unknown('Not A Colour') and not monitor.is_unknown('')
+    assert monitor.reset() == 2 and monitor.dfa_state == 0 and monitor.steps == 0
+
+
+def test_episode_monitor_realtime_skips_empty_and_stays_put():
+    from automaton_monitor.monitor import EpisodeMonitor
+
+    monitor = EpisodeMonitor(Task.from_task_string('blue,green'), 'realtime')
+    assert monitor.map_colours is None  # unknown map: any well-formed colour name is accepted
+    assert monitor.on_colour('') is None
+    assert not monitor.is_unknown('pink')
+    assert [monitor.on_colour(e).step for e in ['blue', 'pink', 'green']] == [0, 1, 2]
+    assert monitor.done
+    assert monitor.on_colour('blue') is None and monitor.dfa_state == 2
+
+
+def test_step_record_array_round_trip():
+    from automaton_monitor.monitor import EpisodeMonitor
+
+    task = Task.from_task_string('!green U blue')
+    monitor = EpisodeMonitor(task)
+    record = monitor.on_colour('green')
+    data = record.to_array()
+    assert data[:STEP_HEADER] == [0.0, 0.0, 0.0, float(task.dfa.failure[0]),
+                                  task.step(0, 'green').reward, 1.0, 0.0]
+    assert StepRecord.from_array(data) == record
+    with pytest.raises(ValueError, match='expected 7'):
+        StepRecord.from_array(data[:-1])

@@ -69,7 +69,8 @@ def parse_description(description: Any) -> tuple[Dfa, RewardSettings, str, str]:
     Raises :class:`DescriptionError` naming the first field that is wrong.
     """
     if not isinstance(description, dict):
-        raise DescriptionError('<root>', f'expected a JSON object, got {type(description).__name__}')
+        raise DescriptionError('<root>',
+                               f'expected a JSON object, got {type(description).__name__}')
     for name in _FIELDS:
         if name not in description:
             raise DescriptionError(name, 'missing')

@@ -105,7 +105,8 @@ class Dfa:
         return tuple(u for u, d in enumerate(self.distance_to_accept()) if d is None)
 
 
-def distances_to(transitions: Iterable[dict[str, int]], targets: Iterable[int]) -> list[int | None]:
+def distances_to(transitions: Iterable[dict[str, int]],
+                 targets: Iterable[int]) -> list[int | None]:
     """Breadth-first distances (in transitions) from every state to the nearest target."""
     rows = list(transitions)
     predecessors: list[set[int]] = [set() for _ in rows]
