@@ -73,7 +73,7 @@ def test_learner_loop_solves_the_chain_from_experience():
 
 def batch_of(reward, terminal, next_state=0):
     b = len(reward)
-    return Batch(obs=torch.full((b, 3), 0.5), dfa_state=torch.zeros(b, dtype=torch.long),
+    return Batch(obs=torch.linspace(-1, 1, 3 * b).view(b, 3), dfa_state=torch.zeros(b, dtype=torch.long),
                  action=torch.zeros(b, dtype=torch.long), reward=torch.tensor(reward),
                  next_obs=torch.ones(b, 3), next_dfa_state=torch.full((b,), next_state),
                  terminal=torch.tensor(terminal))
@@ -106,8 +106,8 @@ def test_update_changes_only_the_active_expert_and_clips():
     info = update(online, target, optim, batch_of([100.0] * 4, [1.0] * 4), DQNConfig(
         max_grad_norm=0.5))
     assert info.td_loss > 0
-    assert torch.equal(online.w1[1], before['w1'][1])  # expert 1 saw no data
-    assert not torch.equal(online.w1[0], before['w1'][0])
+    assert torch.equal(online.w1[:, 1], before['w1'][:, 1])  # expert 1 saw no data
+    assert not torch.equal(online.w1[:, 0], before['w1'][:, 0])
     step = torch.cat([(online.state_dict()[k] - before[k]).ravel() for k in before])
     assert step.norm() <= 0.1 * 0.5 + 1e-6  # lr * clipped gradient norm
 

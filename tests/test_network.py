@@ -27,11 +27,11 @@ def test_matches_masked_full_mlp():
     obs = torch.randn(10, d)
     u = torch.randint(0, n, (10,))
     # Build the equivalent full layers: [d, n*h], block-diagonal [n*h, n*h], head [n*h, a].
-    w1 = net.w1.permute(1, 0, 2).reshape(d, n * h)
+    w1 = torch.cat([net.expert(s)['w1'] for s in range(n)], dim=1)
     b1 = net.b1.reshape(n * h)
-    w2 = torch.block_diag(*net.w2)
+    w2 = torch.block_diag(*[net.expert(s)['w2'] for s in range(n)])
     b2 = net.b2.reshape(n * h)
-    w3 = net.w_head.reshape(n * h, a)
+    w3 = torch.cat([net.expert(s)['w_head'] for s in range(n)], dim=0)
     mask = torch.nn.functional.one_hot(u, n).float().repeat_interleave(h, dim=1)
     h1 = torch.relu(obs @ w1 + b1) * mask
     h2 = torch.relu(h1 @ w2 + b2) * mask
@@ -45,12 +45,15 @@ def test_inactive_expert_blocks_get_zero_gradient():
     obs = torch.randn(32, 6)
     u = torch.tensor([1, 3] * 16)
     net(obs, u).pow(2).sum().backward()
-    for name in ('w1', 'b1', 'w2', 'b2', 'w_head'):
-        grad = getattr(net, name).grad
+    grads = {name: getattr(net, name).grad for name in ('w1', 'b1', 'w2', 'b2', 'w_head')}
+    # The same views expert() gives of the parameters, taken of the gradients.
+    expert_grad = {s: {'w1': grads['w1'][:, s], 'b1': grads['b1'][s], 'w2': grads['w2'][:, s],
+                       'b2': grads['b2'][s], 'w_head': grads['w_head'][:, s]} for s in range(4)}
+    for name in grads:
         for state in (0, 2):
-            assert torch.count_nonzero(grad[state]) == 0, f'{name}[{state}] got gradient'
+            assert torch.count_nonzero(expert_grad[state][name]) == 0, f'{name}[{state}]'
         for state in (1, 3):
-            assert torch.count_nonzero(grad[state]) > 0, f'{name}[{state}] got none'
+            assert torch.count_nonzero(expert_grad[state][name]) > 0, f'{name}[{state}]'
     assert torch.count_nonzero(net.b_head.grad) > 0  # shared bias
 
 

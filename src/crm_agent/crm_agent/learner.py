@@ -36,7 +36,9 @@ class Learner:
             self.device)
         self.target_net = copy.deepcopy(self.q_net)
         self.target_net.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=config.learning_rate)
+        # fused: one kernel for all parameters (several times faster on CPU for small nets).
+        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=config.learning_rate,
+                                          fused=True)
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, self.device)
         self.env_steps = 0   # real environment steps, all robots together
         self.updates = 0     # gradient steps done

@@ -15,6 +15,10 @@ function with the same gradients and cheaper:
 * head: the head multiplies only block ``u``, so it is a per-state ``[H, n_actions]`` weight
   plus one bias shared by all states (the full head's single bias).
 
+The per-state tensors hold ``n * (obs_dim*H + H + H*H + H + H*A)`` weights instead of the masked
+MLP's ``(obs_dim + 1) * nH + (nH + 1) * nH + nH * A``: the off-diagonal blocks (never trained)
+are simply not stored.
+
 Forward computes every expert's layer as one dense matmul and then keeps the row of the active
 DFA state; inactive experts therefore receive exactly zero gradient (tested).
 """
@@ -36,8 +40,10 @@ def _init_uniform(tensor: torch.Tensor, fan_in: int) -> None:
 class GatedExpertQNetwork(nn.Module):
     """Q(obs, dfa_state) for ``n_actions`` actions, one expert block of ``hidden`` units per state.
 
-    Parameters (per DFA state ``u``): ``w1[u]`` ``[obs_dim, H]``, ``b1[u]`` ``[H]``,
-    ``w2[u]`` ``[H, H]``, ``b2[u]`` ``[H]``, ``w_head[u]`` ``[H, A]``; shared ``b_head`` ``[A]``.
+    Parameters, stored input-major so that all experts of a layer are one matmul without a
+    copy: ``w1`` ``[obs_dim, n, H]``, ``b1`` ``[n, H]``, ``w2`` ``[H, n, H]``, ``b2`` ``[n, H]``,
+    ``w_head`` ``[H, n, A]``; ``b_head`` ``[A]`` is shared. State ``u``'s expert is
+    ``w1[:, u]``, ``w2[:, u]``, ``w_head[:, u]`` (see :meth:`expert`).
     """
 
     def __init__(self, obs_dim: int, n_dfa_states: int, n_actions: int = 5,
@@ -51,32 +57,42 @@ class GatedExpertQNetwork(nn.Module):
         self.n_dfa_states = n_dfa_states
         self.n_actions = n_actions
         self.hidden = hidden
-        self.w1 = nn.Parameter(torch.empty(n_dfa_states, obs_dim, hidden))
-        self.b1 = nn.Parameter(torch.empty(n_dfa_states, hidden))
-        self.w2 = nn.Parameter(torch.empty(n_dfa_states, hidden, hidden))
-        self.b2 = nn.Parameter(torch.empty(n_dfa_states, hidden))
-        self.w_head = nn.Parameter(torch.empty(n_dfa_states, hidden, n_actions))
+        n = n_dfa_states
+        self.w1 = nn.Parameter(torch.empty(obs_dim, n, hidden))
+        self.b1 = nn.Parameter(torch.empty(n, hidden))
+        self.w2 = nn.Parameter(torch.empty(hidden, n, hidden))
+        self.b2 = nn.Parameter(torch.empty(n, hidden))
+        self.w_head = nn.Parameter(torch.empty(hidden, n, n_actions))
         self.b_head = nn.Parameter(torch.empty(n_actions))
         for weight, bias, fan_in in ((self.w1, self.b1, obs_dim), (self.w2, self.b2, hidden)):
             _init_uniform(weight, fan_in)
             _init_uniform(bias, fan_in)
         _init_uniform(self.w_head, hidden)
         _init_uniform(self.b_head, hidden)
-
-    def _expert_layer(self, inputs: torch.Tensor, weight: torch.Tensor,
-                      dfa_state: torch.Tensor) -> torch.Tensor:
-        """Apply every state's weight [n, I, O] to inputs [B, I]; keep the active one -> [B, O]."""
-        n, size_in, size_out = weight.shape
-        all_experts = inputs @ weight.permute(1, 0, 2).reshape(size_in, n * size_out)
-        all_experts = all_experts.view(-1, n, size_out)
-        return all_experts[torch.arange(inputs.shape[0], device=inputs.device), dfa_state]
+        
+    @staticmethod
+    def _expert_layer(inputs: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
+                      rows: torch.Tensor, dfa_state: torch.Tensor) -> torch.Tensor:
+        """Every state's layer on inputs [B, I] as one matmul; keep the active one -> [B, O]."""
+        size_in, n, size_out = weight.shape
+        all_experts = inputs @ weight.view(size_in, n * size_out)
+        if bias is not None:
+            all_experts = all_experts + bias.view(n * size_out)
+        return all_experts.view(-1, n, size_out)[rows, dfa_state]
 
     def forward(self, obs: torch.Tensor, dfa_state: torch.Tensor) -> torch.Tensor:
         """Q-values ``[B, n_actions]`` for observations ``[B, obs_dim]`` and DFA states ``[B]``."""
         dfa_state = dfa_state.long()
-        h1 = torch.relu(self._expert_layer(obs, self.w1, dfa_state) + self.b1[dfa_state])
-        h2 = torch.relu(self._expert_layer(h1, self.w2, dfa_state) + self.b2[dfa_state])
-        return self._expert_layer(h2, self.w_head, dfa_state) + self.b_head
+        rows = torch.arange(obs.shape[0], device=obs.device)
+        h1 = torch.relu(self._expert_layer(obs, self.w1, self.b1, rows, dfa_state))
+        h2 = torch.relu(self._expert_layer(h1, self.w2, self.b2, rows, dfa_state))
+        return self._expert_layer(h2, self.w_head, None, rows, dfa_state) + self.b_head
+
+    def expert(self, dfa_state: int) -> dict[str, torch.Tensor]:
+        """The parameters of one DFA state's expert block (views, for inspection and tests)."""
+        u = int(dfa_state)
+        return {'w1': self.w1[:, u], 'b1': self.b1[u], 'w2': self.w2[:, u], 'b2': self.b2[u],
+                'w_head': self.w_head[:, u]}
 
     def sizes(self) -> dict:
         """Constructor arguments (stored in checkpoints)."""
