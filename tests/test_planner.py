@@ -1,0 +1,102 @@
+"""The reference planner: hand-computed optima on tiny maps, soundness on the seed maps.
+
+Hand computations use the dynamics of the design brief: FORWARD from rest moves by 0.1, 0.2,
+0.3, 0.4, 0.4, ... so positions after k forward steps are 0.1, 0.3, 0.6, 1.0, 1.4, 1.8, 2.2,
+2.6, 3.0, 3.4, 3.8; a cell is entered when the rounded coordinate (halves to even) changes.
+"""
+
+import pytest
+
+from automaton_monitor.task import Task
+from sapientino_sim.dynamics import Action, Dynamics, RobotState
+from sapientino_sim.maps import load_map, parse_map
+from sapientino_sim.planner import (
+    kinematic_lower_bound, plan, steps_to_cover, verify_plan)
+
+F, R = Action.FORWARD, Action.RIGHT
+
+
+def row_map(text: str):
+    return parse_map(f'|{text}|\n', source='tiny', initial_cell=(0, 0))
+
+
+def test_straight_line_from_rest_is_pure_acceleration():
+    # x must exceed 1.5 (round(1.5) = 2 is the blue cell): 1.4 after 5 steps, 1.8 after 6.
+    grid = row_map('  b')
+    start = RobotState(0.0, 0.0, 0.0, 0.0)
+    result = plan(grid, Task.from_task_string('blue'), start)
+    assert result.steps == 6
+    # The last step may also be a turn: speed 0.4 is kept and 0.4 cos(30) still gets past 1.5.
+    assert result.actions[:5] == (F,) * 5
+    assert result.exact  # positions stay on the 0.1 lattice: nothing merged
+    assert result.lower_bound == 6
+
+
+def test_heading_costs_turns_on_a_one_row_map():
+    # Facing row 0 on a one-row map every non-horizontal move hits the border (v = 0), so the
+    # robot first turns RIGHT three times (90 -> 0), then needs the 6 forward steps: 9.
+    # Forward steps at 60 or 30 degrees gain only 0.05 / 0.087 and reset v: never shorter.
+    grid = row_map('  b')
+    start = RobotState(0.0, 0.0, 90.0, 0.0)
+    task = Task.from_task_string('blue')
+    result = plan(grid, task, start)
+    assert result.steps == 9
+    assert verify_plan(grid, task, start, result.actions)
+    assert result.actions.count(R) == 3
+
+
+def test_order_of_colours_along_a_line():
+    # Blue at column 2 (x > 1.5, step 6), green at column 4 (x > 3.5: 3.4 after 10, 3.8 after 11).
+    grid = row_map('  b g')
+    start = RobotState(0.0, 0.0, 0.0, 0.0)
+    assert plan(grid, Task.from_task_string('blue'), start).steps == 6
+    assert plan(grid, Task.from_task_string('green'), start).steps == 11
+    assert plan(grid, Task.from_task_string('blue,green'), start).steps == 11
+
+
+def test_start_on_the_goal_colour_needs_no_step():
+    grid = row_map('b  ')
+    assert plan(grid, Task.from_task_string('blue'), RobotState(0.0, 0.0, 0.0, 0.0)).steps == 0
+
+
+def test_unreachable_goal_behind_a_wall():
+    grid = row_map(' #b')
+    result = plan(grid, Task.from_task_string('blue'), RobotState(0.0, 0.0, 0.0, 0.0),
+                  max_steps=60)
+    assert result.steps is None
+    assert result.actions == ()
+
+
+def test_steps_to_cover_matches_the_acceleration_profile():
+    dyn = Dynamics()
+    assert steps_to_cover(0.0, dyn) == 0
+    assert steps_to_cover(0.1, dyn) == 1
+    assert steps_to_cover(0.31, dyn) == 3
+    assert steps_to_cover(1.5, dyn) == 6
+    assert steps_to_cover(1.5, dyn, v0=0.4) == 4  # already at top speed: 0.4 per step
+
+
+@pytest.mark.parametrize('name,colours', [('map1_easy', 'blue'), ('map2_hard', 'blue,green')])
+def test_seed_map_plans_are_real_trajectories_and_bounded(name, colours):
+    grid = load_map(name)
+    task = Task.from_task_string(colours)
+    start = RobotState(float(grid.initial_cell[0]), float(grid.initial_cell[1]), 90.0, 0.0)
+    result = plan(grid, task, resolution=0.1)
+    assert result.steps is not None and len(result.actions) == result.steps
+    assert verify_plan(grid, task, start, result.actions)
+    assert kinematic_lower_bound(grid, task, start) == result.lower_bound <= result.steps
+    # One step short of the plan does not reach the goal.
+    assert not verify_plan(grid, task, start, result.actions[:-1])
+
+
+def test_map1_easy_optimum_is_stable_across_resolutions():
+    # Regression values computed at resolutions 0.1, 0.05 and 0.02 (all 16; lower bound 14).
+    grid = load_map('map1_easy')
+    task = Task.from_task_string('blue')
+    assert plan(grid, task, resolution=0.1).steps == 16
+    assert plan(grid, task, resolution=0.05).steps == 16
+
+
+def test_bad_resolution_is_rejected():
+    with pytest.raises(ValueError, match='resolution'):
+        plan(row_map('  b'), Task.from_task_string('blue'), resolution=0.0)
