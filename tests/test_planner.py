@@ -28,8 +28,12 @@ def test_straight_line_from_rest_is_pure_acceleration():
     assert result.steps == 6
     # The last step may also be a turn: speed 0.4 is kept and 0.4 cos(30) still gets past 1.5.
     assert result.actions[:5] == (F,) * 5
-    assert result.exact  # positions stay on the 0.1 lattice: nothing merged
     assert result.lower_bound == 6
+    # Turns of 30 degrees put positions off any lattice, so keys merge distinct states ...
+    assert not result.exact and result.merged > 0
+    # ... with only the two headings 0 and 180 every position is a multiple of 0.1: exact.
+    exact = plan(grid, Task.from_task_string('blue'), start, Dynamics(turn_deg=180.0))
+    assert exact.steps == 6 and exact.exact and exact.merged == 0
 
 
 def test_heading_costs_turns_on_a_one_row_map():
