@@ -1,0 +1,258 @@
+"""agent_node: lockstep pairing (core, scrambled arrival order) and real processes over DDS.
+
+The end-to-end tests start sim_node, monitor_node and agent_node as separate processes on an
+isolated domain, train a few hundred steps, and prove that every stored transition is exactly
+aligned: the colour events and odometry the test itself recorded are replayed through the DFA
+and compared with each real transition the agent stored.
+"""
+
+import csv
+import json
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from crm_agent.crm import DfaStepRecord
+from crm_agent.dqn import DQNConfig
+from crm_agent.features import OBS_DIM, Extent, odometry_features
+from crm_agent.learner import Learner
+from crm_agent.lockstep import Act, EpisodeOver, LockstepAgent, Odometry, Phase, RobotLockstep
+
+torch.set_num_threads(1)
+
+# -- core: pairing by step index, whatever the arrival order across topics ---------------------
+
+N_STATES = 3  # 0 start, 1 blue seen, 2 goal; symbols: '' , blue, green
+NEXT = {0: {'': 0, 'blue': 1, 'green': 0}, 1: {'': 1, 'blue': 1, 'green': 2}}
+
+
+def record(episode, step, u, event):
+    table = []
+    for u_bar in range(N_STATES):
+        v = NEXT.get(u_bar, {}).get(event, u_bar)
+        table.append([v, 1.0 if v == 2 and u_bar != 2 else -0.01, float(v == 2), float(v == 2)])
+    v = NEXT[u][event]
+    return DfaStepRecord(episode, step, u, v, table[u][1], v == 2, v == 2, np.array(table))
+
+
+def odom(k):
+    return Odometry(np.full(OBS_DIM, k, dtype=np.float32), v=0.1 * k)
+
+
+def test_pairing_is_by_index_not_arrival_order():
+    learner = Learner(OBS_DIM, N_STATES, DQNConfig(learning_starts=10_000), seed=0)
+    logged = []
+    agent = LockstepAgent(learner, np.array([0, 1]), use_crm=True, max_episode_steps=50,
+                          train=True, episodes=1, transition_log=logged.append)
+    assert agent.next_episode() is False
+    robot = RobotLockstep('r')
+    robot.begin_reset()
+    robot.on_record(record(4, 0, 0, ''))          # a stale record of another episode
+    robot.monitor_reset_done(5)
+    robot.on_odometry(odom(0))                    # odometry #0 before the reset response
+    assert robot.take_ready() is None
+    robot.on_record(record(5, 0, 0, ''))
+    assert robot.take_ready() is None             # still resetting: response not seen yet
+    robot.sim_reset_done()
+    events = ['', '', 'blue', '', 'green']
+    u = 0
+    outcomes = []
+    step0 = robot.take_ready()
+    outcomes.append(agent.process(robot, step0))
+    for k, event in enumerate(events[1:], start=1):
+        # Alternate which half arrives first; a record from the old episode is interleaved.
+        rec = record(5, k, u, event)
+        if k % 2:
+            robot.on_record(rec)
+            robot.on_record(record(4, k, 0, 'green'))
+            assert robot.take_ready() is None
+            robot.on_odometry(odom(k))
+        else:
+            robot.on_odometry(odom(k))
+            assert robot.take_ready() is None
+            robot.on_record(rec)
+        step = robot.take_ready()
+        assert step.index == k and step.record.step == k
+        np.testing.assert_array_equal(step.odometry.features, odom(k).features)
+        outcomes.append(agent.process(robot, step))
+        u = rec.next_dfa_state
+    assert all(isinstance(o, Act) for o in outcomes[:-1])
+    assert isinstance(outcomes[-1], EpisodeOver) and outcomes[-1].row['success']
+    assert robot.phase == Phase.OVER and agent.misaligned == 0
+    assert robot.dropped_records >= 2
+    assert [row['step'] for row in logged] == [1, 2, 3, 4]
+    assert [row['dfa_state'] for row in logged] == [0, 0, 1, 1]
+    assert [row['next_dfa_state'] for row in logged] == [0, 1, 1, 2]
+    assert [row['obs'].split()[0] for row in logged] == ['0', '1', '2', '3']
+    assert [row['next_obs'].split()[0] for row in logged] == ['1', '2', '3', '4']
+    assert learner.env_steps == 4 and len(learner.buffer) == 4 * 2  # CRM: 2 decision states
+    assert [a.action for a in outcomes[:-1]] == [int(r['action']) for r in logged]
+
+
+def test_schedule_interleaves_greedy_evaluations():
+    learner = Learner(OBS_DIM, N_STATES, DQNConfig(), seed=0)
+    agent = LockstepAgent(learner, np.array([0, 1]), True, 10, train=True, episodes=4,
+                          eval_every=2, eval_episodes=1)
+    kinds = []
+    robot = RobotLockstep('r')
+    while (greedy := agent.next_episode()) is not None:
+        kinds.append(greedy)
+        robot.greedy = greedy
+        agent._finish(robot)
+    assert kinds == [False, False, True, False, False, True]
+    assert agent.all_started and learner.episodes == 4
+
+
+# -- real processes ----------------------------------------------------------------------------
+
+def _graph_with_recorders(g, sim_params, task='blue,green'):
+    from nav_msgs.msg import Odometry as OdometryMsg
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from sapientino_launch.process_group import ros_args
+
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    g.start_node('sim_node', 'sapientino_sim', 'sim_node',
+                 ros_args(params={'mode': 'lockstep', **sim_params}))
+    g.start_node('monitor_node', 'automaton_monitor', 'monitor_node',
+                 ros_args(params={'task': task, 'mode': 'lockstep'}))
+    colours = g.collect(String, 'colour', qos)
+    odoms = g.collect(OdometryMsg, 'odom', qos)
+    g.spin_until(lambda: g.node.count_publishers('colour') >= 1
+                 and g.node.count_publishers('odom') >= 1
+                 and g.node.count_publishers('dfa/step') >= 1, what='sim and monitor up')
+    return colours, odoms
+
+
+def _start_agent(g, tmp_path, name='agent_node', **params):
+    from sapientino_launch.process_group import ros_args
+
+    base = {'mode': 'train', 'run_dir': str(tmp_path / 'run'), 'seed': 3,
+            'record_transitions': True, 'eval_every': 0}
+    base.update(params)
+    return g.start_node(name, 'crm_agent', 'agent_node', ros_args(params=base))
+
+
+def _wait_exit(g, proc, timeout=90.0):
+    g.spin_until(lambda: not proc.alive(), timeout=timeout, what=f'{proc.name} to exit')
+    return proc.popen.returncode
+
+
+def test_lockstep_training_through_dds_is_aligned_and_learns(ros_graph, tmp_path):
+    from automaton_monitor.task import Task
+
+    from crm_agent.checkpoint import load_checkpoint
+
+    g = ros_graph
+    colours, odoms = _graph_with_recorders(g, {'map': 'map2_easy', 'random_start': True,
+                                               'seed': 5})
+    agent = _start_agent(g, tmp_path, episodes=3, max_episode_steps=80, learning_starts=40,
+                         batch_size=32, hidden=16, gradient_steps=1)
+    code = _wait_exit(g, agent)
+    log = agent.log_path.read_text(errors='replace')
+    assert code == 0, log
+    run = tmp_path / 'run'
+    summary = json.loads((run / 'summary.json').read_text())
+    rows = list(csv.DictReader((run / 'transitions.csv').open()))
+    checkpoint = load_checkpoint(run / 'checkpoints' / 'last.pt')
+    description = checkpoint.dfa_description
+    task = Task.from_description(description)
+    decision = int((~task.is_terminal_state).sum())
+
+    # Learning happened: a few hundred steps, CRM multiples in the buffer, weights moved.
+    assert summary['episodes'] == 3 and summary['misaligned_steps'] == 0
+    assert summary['env_steps'] == len(rows) > 100
+    assert summary['replay_buffer'] == summary['env_steps'] * decision
+    assert summary['updates'] == summary['env_steps'] - 40 + 1
+    initial = Learner(OBS_DIM, task.n_states, checkpoint.learner.config, seed=3)
+    assert not torch.equal(initial.q_net.w1, checkpoint.learner.q_net.w1)
+    assert len(checkpoint.learner.buffer) == summary['replay_buffer']
+
+    # Alignment proof: split the recorded streams into episodes (L steps = L + 1 messages),
+    # replay the colour events through the DFA and compare with every stored transition.
+    episodes = {}
+    for row in rows:
+        episodes.setdefault(int(row['monitor_episode']), []).append(row)
+    assert len(episodes) == 3
+    g.spin_until(lambda: len(colours) == len(odoms) == sum(len(e) + 1
+                                                          for e in episodes.values()),
+                 what='every colour and odom message recorded')
+    extent = Extent(9, 4)
+    offset = 0
+    for number in sorted(episodes):
+        steps = episodes[number]
+        events = [m.data for m in colours[offset:offset + len(steps) + 1]]
+        features = []
+        for m in odoms[offset:offset + len(steps) + 1]:
+            q = m.pose.pose.orientation
+            yaw = float(np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y ** 2 + q.z ** 2)))
+            features.append(odometry_features(m.pose.pose.position.x, m.pose.pose.position.y,
+                                              yaw, m.twist.twist.linear.x, extent))
+        offset += len(steps) + 1
+        u = task.step(task.initial, events[0] or None).u_next
+        for k, row in enumerate(steps, start=1):
+            expected = task.step(u, events[k] or None)
+            assert int(row['step']) == k
+            assert int(row['dfa_state']) == u
+            assert int(row['next_dfa_state']) == expected.u_next
+            assert float(row['reward']) == pytest.approx(expected.reward, abs=1e-12)
+            assert (row['terminal'] == 'True') == expected.terminal
+            np.testing.assert_allclose([float(v) for v in row['obs'].split()],
+                                       features[k - 1], atol=1e-6)
+            np.testing.assert_allclose([float(v) for v in row['next_obs'].split()],
+                                       features[k], atol=1e-6)
+            assert int(row['stored']) == decision
+            u = expected.u_next
+        last = steps[-1]
+        assert last['terminal'] == 'True' or len(steps) == 80  # goal or time limit only
+
+
+def test_ctrl_c_saves_the_checkpoint_and_exits_cleanly(ros_graph, tmp_path):
+    g = ros_graph
+    _graph_with_recorders(g, {'map': 'map2_easy'})
+    agent = _start_agent(g, tmp_path, episodes=1000, record_transitions=False,
+                         learning_starts=20, hidden=16, max_episode_steps=60)
+    g.spin_until(lambda: 'agent_node: train ' in agent.log_path.read_text(errors='replace'),
+                 timeout=60, what='a first finished episode')
+    agent.popen.send_signal(signal.SIGINT)
+    code = _wait_exit(g, agent, timeout=30)
+    assert code == 0, agent.log_path.read_text(errors='replace')
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['interrupted'] is True and summary['episodes'] >= 1
+    assert (tmp_path / 'run' / 'checkpoints' / 'last.pt').is_file()
+
+
+def test_headless_checkpoint_drives_agent_node_in_eval_mode(ros_graph, tmp_path):
+    from crm_agent.headless_trainer import TrainerOptions, train
+
+    result = train(TrainerOptions(map='map2_easy', episodes=2, robots=2, max_episode_steps=30,
+                                  eval_every=0, eval_starts=4, run_dir=str(tmp_path / 'h'),
+                                  tensorboard=False, quiet=True),
+                   DQNConfig(hidden=16, learning_starts=10, batch_size=16))
+    g = ros_graph
+    _graph_with_recorders(g, {'map': 'map2_easy'})
+    agent = _start_agent(g, tmp_path, mode='eval', checkpoint=result.last_checkpoint,
+                         episodes=2, max_episode_steps=40, record_transitions=False)
+    code = _wait_exit(g, agent)
+    assert code == 0, agent.log_path.read_text(errors='replace')
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['mode'] == 'eval' and summary['greedy_episodes'] == 2
+    assert summary['updates'] == result.updates  # evaluation does not learn
+    assert summary['checkpoint'] == result.last_checkpoint
+
+
+def test_bad_parameters_fail_with_a_named_error(ros_graph, tmp_path):
+    g = ros_graph
+    cases = [({'mode': 'eval'}, "needs parameter 'checkpoint'"),
+             ({'learning_rate': -1.0}, 'learning_rate'),
+             ({'mode': 'fly'}, "parameter 'mode' must be one of train, eval"),
+             ({'checkpoint': str(tmp_path / 'nope.pt')}, 'nope.pt: no such file')]
+    # Started together (each exits at once); waited on directly, not through the graph.
+    agents = [_start_agent(g, tmp_path, name=f'agent{i}', **params)
+              for i, (params, _) in enumerate(cases)]
+    for agent, (_, message) in zip(agents, cases):
+        assert agent.popen.wait(timeout=60) == 2
+        assert message in agent.log_path.read_text(errors='replace')
