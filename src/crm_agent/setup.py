@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'agent_node = crm_agent.agent_node:main',
+            'train_offline = crm_agent.offline_trainer:main',
             'train_headless = crm_agent.headless_trainer:main',
         ],
     },
