@@ -1,2 +1,172 @@
-def main():
-    print("recorder_node")
+"""Recorder node: subscribe to every topic raw and write a rosbag2-compatible MCAP bag.
+
+Thin adapter: discovery, QoS conversion and subscriptions here; selection in
+:mod:`sapientino_bag.topic_selection`, QoS choice in :mod:`sapientino_bag.qos_profile`,
+writing in :mod:`sapientino_bag.mcap_writer`.
+
+Parameters: ``output`` (bag folder; default ``bags/rosbag2_<date>-<time>``), ``topics``
+(string list, empty = all), ``exclude`` (regex), ``include_hidden`` (bool), ``max_bag_size``
+(bytes, 0 = no split), ``max_bag_duration`` (s, 0 = no split), ``compression`` (zstd|none),
+``chunk_interval`` (s; an open chunk is written at least this often, bounding what SIGKILL
+loses), ``discovery_period`` (s). SIGINT/SIGTERM close the bag (summary and metadata.yaml).
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+
+import rclpy
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+
+from sapientino_bag.errors import BagError
+from sapientino_bag.mcap_writer import BagWriter, TopicSpec
+from sapientino_bag.qos_profile import QosProfile, adapt_request_to_offers
+from sapientino_bag.topic_selection import TopicSelection, absolute
+
+QUEUE_DEPTH = 100
+
+
+def qos_from_rclpy(profile: QoSProfile) -> QosProfile:
+    """An endpoint's rclpy QoS as rosbag2 writes it."""
+    return QosProfile(
+        history=profile.history.name.lower(), depth=int(profile.depth),
+        reliability=profile.reliability.name.lower(),
+        durability=profile.durability.name.lower(),
+        deadline_ns=int(profile.deadline.nanoseconds),
+        lifespan_ns=int(profile.lifespan.nanoseconds),
+        liveliness=profile.liveliness.name.lower(),
+        liveliness_lease_duration_ns=int(profile.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def qos_to_rclpy(profile: QosProfile) -> QoSProfile:
+    """A subscription/publisher QoS (history, depth, reliability, durability) for rclpy."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if profile.history == 'keep_all'
+        else HistoryPolicy.KEEP_LAST,
+        depth=max(1, profile.depth),
+        reliability=ReliabilityPolicy[profile.reliability.upper()],
+        durability=DurabilityPolicy[profile.durability.upper()],
+        liveliness=LivelinessPolicy.AUTOMATIC)
+
+
+def message_type(type_name: str):
+    package, namespace, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{namespace}'), name)
+
+
+def default_output() -> str:
+    return time.strftime('bags/rosbag2_%Y_%m_%d-%H_%M_%S')
+
+
+class RecorderNode(Node):
+    """Discovers topics periodically and records each one it selects."""
+
+    def __init__(self):
+        super().__init__('recorder')
+        self.declare_parameter('output', '')
+        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY)
+        self.declare_parameter('exclude', '')
+        self.declare_parameter('include_hidden', False)
+        self.declare_parameter('max_bag_size', 0)
+        self.declare_parameter('max_bag_duration', 0.0)
+        self.declare_parameter('compression', 'zstd')
+        self.declare_parameter('chunk_interval', 1.0)
+        self.declare_parameter('discovery_period', 0.1)
+        param = self.get_parameter
+        try:
+            topics = list(param('topics').value or [])
+        except ParameterUninitializedException:
+            topics = []     # a string array cannot have an empty default in rclpy
+        self.selection = TopicSelection(
+            [absolute(t, self.get_namespace()) for t in topics if t],
+            param('exclude').value, param('include_hidden').value)
+        output = param('output').value or default_output()
+        self.writer = BagWriter(output, compression=param('compression').value,
+                                max_bag_size=int(param('max_bag_size').value),
+                                max_bag_duration=float(param('max_bag_duration').value),
+                                chunk_interval=float(param('chunk_interval').value))
+        self.subscriptions_by_topic: dict[str, object] = {}
+        self.skipped: set[str] = set()
+        self._last_write_error = 0.0
+        self.timer = self.create_timer(float(param('discovery_period').value), self.discover)
+        self.get_logger().info(f'recording to {self.writer.folder}')
+        self.discover()
+
+    def discover(self) -> None:
+        """Subscribe to selected topics that have publishers; flush an old open chunk."""
+        self.writer.poll()
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subscriptions_by_topic or topic in self.skipped:
+                continue
+            if not self.selection.wants(topic):
+                continue
+            if len(types) != 1:
+                self.get_logger().warn(f'not recording {topic}: several types {types}')
+                self.skipped.add(topic)
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue    # like rosbag2: wait until someone publishes
+            self.subscribe(topic, types[0], publishers)
+
+    def subscribe(self, topic: str, type_name: str, publishers) -> None:
+        try:
+            msg_type = message_type(type_name)
+        except (ImportError, AttributeError, ValueError):
+            self.get_logger().warn(f'not recording {topic}: unknown message type {type_name}')
+            self.skipped.add(topic)
+            return
+        offers = [qos_from_rclpy(p.qos_profile) for p in publishers]
+        type_hash = str(publishers[0].topic_type_hash)
+        self.writer.add_topic(TopicSpec(topic, type_name, offers,
+                                        type_hash if type_hash.startswith('RIHS') else ''))
+        request = adapt_request_to_offers(offers, QUEUE_DEPTH)
+
+        def on_message(data: bytes, info: dict) -> None:
+            self.record(topic, data, info)
+
+        self.subscriptions_by_topic[topic] = self.create_subscription(
+            msg_type, topic, on_message, qos_to_rclpy(request), raw=True)
+        self.get_logger().info(f'recording {topic} [{type_name}] '
+                               f'({request.reliability}, {request.durability})')
+
+    def record(self, topic: str, data: bytes, info: dict) -> None:
+        log_time = time.time_ns()
+        try:
+            self.writer.write(topic, data, log_time, info.get('source_timestamp') or log_time,
+                              info.get('publication_sequence_number') or 0)
+        except (OSError, BagError) as exc:
+            # A full disk must not kill the node; say so at most every 5 s.
+            if time.monotonic() - self._last_write_error > 5.0:
+                self._last_write_error = time.monotonic()
+                self.get_logger().error(f'cannot write {topic} to the bag: {exc}')
+
+    def close(self) -> None:
+        metadata = self.writer.close()
+        self.get_logger().info(f'bag closed: {self.writer.folder} ({metadata.message_count} '
+                               f'messages, {len(metadata.files)} file(s))')
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RecorderNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (BagError, ValueError) as exc:
+        print(f'recorder_node: error: {exc}', flush=True)
+        raise SystemExit(1)
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
