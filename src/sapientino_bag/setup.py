@@ -19,6 +19,8 @@ setup(
     entry_points={
         'console_scripts': [
             'recorder_node = sapientino_bag.recorder_node:main',
+            'replay = sapientino_bag.replay:main',
+            'bag = sapientino_bag.bag_cli:main',
         ],
     },
 )
