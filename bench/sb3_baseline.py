@@ -1,0 +1,156 @@
+"""The off-the-shelf baseline of issue 7: stable-baselines3 DQN on ``Sapientino-v0`` + the DFA.
+
+What a user would build instead of our agent: ``gymnasium.make('Sapientino-v0', ...)`` wrapped
+so that the observation is the same six odometry features our agent sees plus a one-hot of the
+DFA state, the reward is the same shaped reward (``automaton_monitor.task.Task``), the episode
+terminates on goal or failure and is truncated at the time limit (gymnasium's ``TimeLimit``, so
+SB3 bootstraps through truncations). Evaluation is ours (:func:`crm_agent.evaluation.evaluate`:
+100 random starts + the fixed start), every ``eval_every`` finished training episodes.
+
+Hyperparameters (:data:`SB3_DQN_KWARGS`): the rl-baselines3-zoo DQN settings for LunarLander-v2,
+the closest zoo task (discrete actions, shaped dense reward, episodes of hundreds of steps) --
+what a user copies rather than SB3's Atari-oriented defaults (target update every 10,000 steps,
+learning rate 1e-4, 1e6 buffer), which barely move within a few hundred episodes.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from automaton_monitor.shaping import RewardSettings
+from automaton_monitor.task import Task
+from crm_agent.evaluation import EVAL_SEED, evaluate
+from crm_agent.features import OBS_DIM, Extent, map_state_features
+
+#: rl-baselines3-zoo hyperparams/dqn.yml, LunarLander-v2 (policy MlpPolicy).
+SB3_DQN_KWARGS: dict[str, Any] = {
+    'learning_rate': 6.3e-4,
+    'batch_size': 128,
+    'buffer_size': 50_000,
+    'learning_starts': 0,
+    'gamma': 0.99,
+    'target_update_interval': 250,
+    'train_freq': 4,
+    'gradient_steps': -1,
+    'exploration_fraction': 0.12,
+    'exploration_final_eps': 0.1,
+    'policy_kwargs': {'net_arch': [256, 256]},
+}
+
+
+class DfaTaskWrapper(gym.Wrapper):
+    """Sapientino-v0 plus the task DFA: observation ``[6 features, one-hot(dfa_state)]``,
+    reward and termination from the task, ``info['is_success']`` on the last step."""
+
+    def __init__(self, env: gym.Env, task: Task) -> None:
+        super().__init__(env)
+        self.task = task
+        grid = env.unwrapped.grid
+        self.extent = Extent(grid.cols, grid.rows, env.unwrapped.dyn.v_max)
+        n = OBS_DIM + task.n_states
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
+        self.dfa_state = task.initial
+
+    def _observation(self, info: dict) -> np.ndarray:
+        features = map_state_features(np.array([info['x']]), np.array([info['y']]),
+                                      np.array([info['theta_deg']]), np.array([info['v']]),
+                                      self.extent)[0]
+        return observation(features, self.dfa_state, self.task.n_states)
+
+    def reset(self, **kwargs):
+        _, info = self.env.reset(**kwargs)
+        start = self.task.step(self.task.initial, info['colour_event'])
+        if start.terminal:
+            raise ValueError('the start cell already ends the task')
+        self.dfa_state = start.u_next
+        info['dfa_state'] = self.dfa_state
+        return self._observation(info), info
+
+    def step(self, action):
+        _, _, _, truncated, info = self.env.step(action)
+        result = self.task.step(self.dfa_state, info['colour_event'])
+        self.dfa_state = result.u_next
+        info['dfa_state'] = self.dfa_state
+        info['is_success'] = result.success
+        return self._observation(info), result.reward, result.terminal, truncated, info
+
+
+def observation(features: np.ndarray, dfa_state, n_states: int) -> np.ndarray:
+    """Features [..., 6] and DFA states [...] -> the baseline's observation [..., 6 + n]."""
+    one_hot = np.eye(n_states, dtype=np.float32)[np.asarray(dfa_state, dtype=np.int64)]
+    return np.concatenate([np.asarray(features, dtype=np.float32), one_hot], axis=-1)
+
+
+def make_env(map_name: str, task: Task, max_episode_steps: int = 500,
+             random_start: bool = True) -> gym.Env:
+    """The baseline's training environment (random starts like our trainer's default)."""
+    import sapientino_sim  # noqa: F401  registers Sapientino-v0
+
+    env = gym.make('Sapientino-v0', map_name=map_name, random_start=random_start,
+                   max_episode_steps=max_episode_steps)
+    return DfaTaskWrapper(env, task)
+
+
+def train_sb3(map_name: str, task_string: str, seed: int, episodes: int, eval_every: int = 10,
+              eval_starts: int = 100, max_episode_steps: int = 500,
+              max_env_steps: int | None = None, **overrides: Any) -> dict:
+    """Train SB3 DQN for ``episodes`` training episodes; evaluate every ``eval_every``.
+
+    Returns a dict shaped like ``crm_agent.headless_trainer.TrainResult.to_dict()`` (the keys the
+    benchmark reads: ``evaluations`` rows with ``episode``, ``env_steps``, ``success_rate``,
+    ``mean_length``, ``fixed_start_success``, ``fixed_start_length``, ``solved``).
+    """
+    import torch
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    torch.set_num_threads(1)
+    kwargs = {**SB3_DQN_KWARGS, **overrides}
+    task = Task.from_task_string(task_string, RewardSettings(gamma=kwargs['gamma']))
+    env = make_env(map_name, task, max_episode_steps)
+    env.reset(seed=seed)
+    grid, dyn = env.unwrapped.grid, env.unwrapped.dyn
+    model = DQN('MlpPolicy', env, seed=seed, verbose=0, device='cpu', **kwargs)
+    evaluations: list[dict] = []
+    wall_start = time.monotonic()
+
+    def run_evaluation(finished: int, env_steps: int) -> None:
+        def policy(features: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
+            obs = observation(features, dfa_state, task.n_states)
+            return model.predict(obs, deterministic=True)[0]
+
+        result = evaluate(policy, grid, task, dyn, eval_starts, EVAL_SEED, max_episode_steps)
+        evaluations.append({'episode': finished, 'env_steps': env_steps, **result.to_dict(),
+                            'wall_s': round(time.monotonic() - wall_start, 3)})
+
+    class EpisodeBudget(BaseCallback):
+        """Counts finished episodes, evaluates every ``eval_every``, stops at the budget."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.finished = 0
+            self.successes = 0
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals['dones'], self.locals['infos']):
+                if done:
+                    self.finished += 1
+                    self.successes += int(bool(info.get('is_success', False)))
+                    if eval_every and self.finished % eval_every == 0 \
+                            and self.finished < episodes:
+                        run_evaluation(self.finished, self.num_timesteps)
+            return self.finished < episodes
+
+    budget = EpisodeBudget()
+    total = max_env_steps or episodes * max_episode_steps
+    model.learn(total_timesteps=total, callback=budget)
+    run_evaluation(budget.finished, model.num_timesteps)
+    wall = time.monotonic() - wall_start
+    return {'episodes': budget.finished, 'env_steps': int(model.num_timesteps),
+            'wall_s': round(wall, 3), 'sps': round(model.num_timesteps / max(wall, 1e-9), 1),
+            'training_success_rate': budget.successes / max(budget.finished, 1),
+            'evaluations': evaluations, 'hyperparameters': dict(kwargs)}

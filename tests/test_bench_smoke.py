@@ -1,0 +1,69 @@
+"""Smoke run of the benchmark command (bench/bench.py --quick) as a subprocess, and the SB3
+baseline's DFA wrapper against the task it wraps."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'bench'))
+
+
+def test_bench_quick_writes_tables_curves_and_runs(tmp_path):
+    out = tmp_path / 'bench'
+    env = {**os.environ, 'OMP_NUM_THREADS': '1'}
+    proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'bench.py'), '--quick',
+                           '--out', str(out)], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    results = (out / 'results.md').read_text()
+    for needle in ('| map1_easy | ours + CRM |', '| map1_easy | ours, no CRM |',
+                   '| map1_easy | SB3 DQN |', '### Issue 7 targets', '### Reference optimum'):
+        assert needle in results
+    png = (out / 'curves_map1_easy.png').read_bytes()
+    assert png[:8] == b'\x89PNG\r\n\x1a\n'
+    runs = sorted(p.name for p in (out / 'runs').glob('*.json'))
+    assert runs == ['map1_easy_crm_s0.json', 'map1_easy_nocrm_s0.json', 'map1_easy_sb3_s0.json']
+    for name in runs:
+        record = json.loads((out / 'runs' / name).read_text())
+        assert record['evaluations'], name
+        assert record['evaluations'][-1]['episodes'] == 6  # 5 random starts + the fixed start
+    planner = json.loads((out / 'planner.json').read_text())
+    assert planner['map1_easy@0.1']['steps'] == 16
+
+
+def test_bench_rejects_an_unknown_map(tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'bench.py'), '--maps', 'nope',
+                           '--out', str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert "'nope' is not a seed map" in proc.stderr
+
+
+def test_dfa_wrapper_matches_the_task_step_by_step():
+    from automaton_monitor.task import Task
+    from sb3_baseline import make_env
+
+    task = Task.from_task_string('blue,green')
+    env = make_env('map2_easy', task, max_episode_steps=40, random_start=False)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (6 + task.n_states,)
+    assert obs[6 + task.initial] == 1.0 and obs[6:].sum() == 1.0
+    u = info['dfa_state']
+    rng = np.random.default_rng(0)
+    for t in range(40):
+        obs, reward, terminated, truncated, info = env.step(int(rng.integers(0, 5)))
+        expected = task.step(u, info['colour_event'])
+        assert reward == pytest.approx(expected.reward)
+        assert terminated == expected.terminal
+        u = expected.u_next
+        assert obs[6 + u] == 1.0
+        if terminated:
+            break
+    assert truncated or terminated
+    assert truncated == (not terminated and t == 39)
