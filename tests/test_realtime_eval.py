@@ -1,0 +1,246 @@
+"""agent_node's real-time evaluation mode against a scripted robot (the test client).
+
+The agent drives on a timer (``lockstep:=false``) from the latest odometry and the monitor's
+latched ``dfa/state``; here the test client plays the robot: it publishes ``odom`` with the
+stamps it chooses and ``colour`` events, and records every ``cmd_vel``.
+
+The checkpoint is *scripted*, not trained, so that each command tells which inputs the agent
+used: its network ignores the observation and picks FORWARD in DFA state 0 and LEFT in state 1.
+FORWARD's Twist is ``linear.x = v + 0.1`` with ``v`` the speed of the odometry used, so the
+commanded speed says which odometry message the agent acted on; ``angular.z > 0`` says that
+the agent saw the colour event.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import pytest
+import torch
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Int32, String
+
+from automaton_monitor.task import Task
+from crm_agent.checkpoint import save_checkpoint
+from crm_agent.dqn import DQNConfig
+from crm_agent.features import OBS_DIM, Extent
+from crm_agent.learner import Learner
+from crm_agent.twist import Action
+from sapientino_launch.process_group import ros_args
+
+torch.set_num_threads(1)
+
+STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+CONTROL_PERIOD = 0.05   # s
+ODOM_TIMEOUT = 0.3      # s
+# Scheduling slack on this shared 2-core machine (timer and DDS latency under load), s.
+SLACK = 1.0
+STARTUP_TIMEOUT = 60.0  # s
+TURN_RATE = math.radians(30.0)  # rad/s of LEFT with dt = 1 s
+
+
+def scripted_checkpoint(path, actions_by_state: dict[int, Action]):
+    """A checkpoint for 'blue,green' on map2_easy whose greedy action depends on u only."""
+    task = Task.from_task_string('blue,green')
+    learner = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=2), seed=0)
+    net = learner.q_net
+    with torch.no_grad():
+        for p in net.parameters():
+            p.zero_()
+        net.b1.fill_(1.0)   # h1 = relu(0 * obs + 1) = 1 whatever the observation
+        net.b2.fill_(1.0)   # h2 = 1
+        for u, action in actions_by_state.items():
+            net.w_head[0, u, int(action)] = 1.0
+    return save_checkpoint(path, learner, task.to_description(), Extent(9, 4, 0.4), 'map2_easy',
+                           {'source': 'test_realtime_eval (scripted)'}, include_buffer=False)
+
+
+class ScriptedRobot:
+    """The test client as a robot: ``odom`` out (stamps chosen by the test), ``cmd_vel`` in."""
+
+    def __init__(self, g) -> None:
+        self.g = g
+        self.odom_pub = g.node.create_publisher(Odometry, 'odom', STEP_QOS)
+        self.colour_pub = g.node.create_publisher(String, 'colour', STEP_QOS)
+        self.commands: list[tuple[float, Twist]] = []   # (receive time.monotonic(), Twist)
+        g.node.create_subscription(Twist, 'cmd_vel',
+                                   lambda m: self.commands.append((time.monotonic(), m)),
+                                   STEP_QOS)
+        self.states: list[int] = []
+        g.node.create_subscription(Int32, 'dfa/state', lambda m: self.states.append(m.data),
+                                   QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                              durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.stamp_ns = 1_000_000_000
+        self.v = 0.0
+        self.publishing = True
+        self.fixed_stamp_ns: int | None = None   # set: every message repeats this stamp
+        self._next_publish = 0.0
+
+    def odom(self, v: float, stamp_ns: int) -> Odometry:
+        msg = Odometry()
+        msg.header.frame_id, msg.child_frame_id = 'odom', 'base_link'
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        msg.pose.pose.position.x, msg.pose.pose.position.y = 2.0, 1.0
+        msg.pose.pose.orientation.z = math.sin(math.pi / 4)
+        msg.pose.pose.orientation.w = math.cos(math.pi / 4)
+        msg.twist.twist.linear.x = v
+        return msg
+
+    def publish(self, v: float | None = None, stamp_ns: int | None = None) -> None:
+        """One odometry message; by default the next stamp (+50 ms) and the current speed."""
+        if stamp_ns is None:
+            self.stamp_ns += 50_000_000
+            stamp_ns = self.stamp_ns
+        self.odom_pub.publish(self.odom(self.v if v is None else v, stamp_ns))
+
+    def pump(self) -> None:
+        """Called in every spin: fresh odometry at 20 Hz while ``publishing``."""
+        now = time.monotonic()
+        if self.publishing and now >= self._next_publish:
+            self.publish(stamp_ns=self.fixed_stamp_ns)
+            self._next_publish = now + 0.05
+
+    def spin_until(self, condition, timeout: float = 20.0, what: str = 'condition') -> None:
+        def pumped() -> bool:
+            self.pump()
+            return condition()
+        self.g.spin_until(pumped, timeout, what)
+
+    def commands_since(self, t: float) -> list[tuple[float, Twist]]:
+        return [(tc, m) for tc, m in self.commands if tc >= t]
+
+
+def is_zero(m: Twist) -> bool:
+    return (m.linear.x, m.linear.y, m.linear.z, m.angular.x, m.angular.y, m.angular.z) == (
+        0.0,) * 6
+
+
+def forward_from(v: float):
+    return lambda m: m.linear.x == pytest.approx(v + 0.1) and m.angular.z == 0.0
+
+
+def start_graph(g, tmp_path, actions_by_state, **agent_params):
+    checkpoint = scripted_checkpoint(tmp_path / 'scripted.pt', actions_by_state)
+    g.start_node('monitor_node', 'automaton_monitor', 'monitor_node', ros_args(params={
+        'task': 'blue,green', 'mode': 'realtime', 'map_colours': ['blue', 'green']}))
+    params = {'mode': 'eval', 'lockstep': False, 'checkpoint': str(checkpoint),
+              'control_period': CONTROL_PERIOD, 'odom_timeout': ODOM_TIMEOUT, 'episodes': 1,
+              'max_episode_steps': 100000, 'run_dir': str(tmp_path / 'run')}
+    params.update(agent_params)
+    agent = g.start_node('agent_node', 'crm_agent', 'agent_node', ros_args(params=params))
+    robot = ScriptedRobot(g)
+    # Start-up (torch and flloat imports) takes long on a loaded machine.
+    g.wait_matched(robot.odom_pub, timeout=STARTUP_TIMEOUT)
+    g.wait_matched(robot.colour_pub, timeout=STARTUP_TIMEOUT)
+    robot.spin_until(lambda: robot.states[-1:] == [0], timeout=STARTUP_TIMEOUT,
+                     what='the monitor in its initial state')
+    return agent, robot
+
+
+def test_stale_odometry_stops_the_robot_and_control_resumes(ros_graph, tmp_path):
+    g = ros_graph
+    agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT})
+    robot.v = 0.2
+    robot.spin_until(lambda: any(forward_from(0.2)(m) for _, m in robot.commands),
+                     timeout=30, what='the agent driving (FORWARD from v = 0.2)')
+
+    # The odometry stops: within the timeout (plus a control period) a zero Twist comes, and
+    # only zero Twists until the odometry is back.
+    robot.publishing = False
+    stopped_at = time.monotonic()
+    allowed = ODOM_TIMEOUT + CONTROL_PERIOD + SLACK
+    robot.spin_until(lambda: len(robot.commands_since(stopped_at + allowed)) >= 5,
+                     what='commands after the odometry stopped')
+    first_zero = next(t for t, m in robot.commands_since(stopped_at) if is_zero(m))
+    assert first_zero - stopped_at <= allowed
+    late = [m for t, m in robot.commands_since(first_zero)]
+    assert all(is_zero(m) for m in late), 'commands from stale odometry'
+    assert 'odometry' in agent.log_path.read_text(errors='replace').lower(), \
+        'the stop is not logged'
+
+    # Odometry returns (a different speed, so the new commands are recognisable): control
+    # resumes from it.
+    robot.v = 0.3
+    robot.publishing = True
+    resumed_at = time.monotonic()
+    robot.spin_until(lambda: any(forward_from(0.3)(m) for _, m in robot.commands_since(
+        resumed_at)), what='control to resume after fresh odometry')
+    assert agent.alive()
+
+
+def test_out_of_order_and_duplicated_stamps_never_override_newer_odometry(ros_graph, tmp_path):
+    """Only odometry newer than the newest held counts: a late message with an older stamp, or
+    a repeat of the newest stamp, is neither acted on nor keeps stale odometry alive."""
+    g = ros_graph
+    agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT},
+                               odom_timeout=1.0)
+    robot.v = 0.1
+    robot.spin_until(lambda: any(forward_from(0.1)(m) for _, m in robot.commands),
+                     timeout=30, what='the agent driving (FORWARD from v = 0.1)')
+
+    # The newest measurement says v = 0.3; then a message from the past (older stamp, v = 0.0)
+    # and a duplicate of the newest stamp (v = 0.0) arrive, while nothing newer comes.
+    robot.publishing = False
+    newest = robot.stamp_ns + 50_000_000
+    robot.publish(v=0.3, stamp_ns=newest)
+    robot.publish(v=0.0, stamp_ns=newest - 500_000_000)
+    robot.publish(v=0.0, stamp_ns=newest)
+    sent_at = time.monotonic()
+    robot.spin_until(lambda: len(robot.commands_since(sent_at)) >= 6,
+                     what='commands after the out-of-order messages')
+    after = [m for _, m in robot.commands_since(sent_at)]
+    acted = [round(m.linear.x, 6) for m in after if not is_zero(m)]
+    assert 0.4 in acted, 'the newest odometry (v = 0.3) was never used'
+    assert acted[acted.index(0.4):] == [0.4] * len(acted[acted.index(0.4):]), \
+        f'an older or duplicated odometry message overrode the newest one: {acted}'
+
+    # Duplicates of the newest stamp, repeated at 20 Hz, are not fresh odometry: the robot is
+    # stopped within the timeout (counted from the newest stamp's arrival) as if nothing came.
+    robot.fixed_stamp_ns = newest
+    robot.v = 0.3
+    robot.publishing = True
+    robot.spin_until(lambda: any(is_zero(m) for _, m in robot.commands_since(sent_at)),
+                     timeout=1.0 + CONTROL_PERIOD + SLACK,
+                     what='a stop while only repeats of one odometry stamp arrive')
+    assert agent.alive()
+
+
+def test_colour_events_between_control_steps_are_all_seen(ros_graph, tmp_path):
+    g = ros_graph
+    agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT})
+    robot.v = 0.2
+    robot.spin_until(lambda: any(forward_from(0.2)(m) for _, m in robot.commands),
+                     timeout=30, what='FORWARD in DFA state 0')
+
+    # One event between two control steps: the next commands come from DFA state 1 (LEFT).
+    robot.colour_pub.publish(String(data='blue'))
+    sent_at = time.monotonic()
+    robot.spin_until(lambda: any(m.angular.z == pytest.approx(TURN_RATE)
+                                 for _, m in robot.commands_since(sent_at)),
+                     what='LEFT after the blue event (DFA state 1)')
+    first_left = next(t for t, m in robot.commands_since(sent_at)
+                      if m.angular.z == pytest.approx(TURN_RATE))
+    robot.spin_until(lambda: len(robot.commands_since(first_left)) >= 4, what='more commands')
+    assert all(m.angular.z == pytest.approx(TURN_RATE)
+               for _, m in robot.commands_since(first_left)), 'fell back to DFA state 0'
+
+    # Two events in a burst (a repeated blue, then green) between control steps: the monitor
+    # sees both, the task is done, the robot is stopped and the one episode ends with success.
+    robot.colour_pub.publish(String(data='blue'))
+    robot.colour_pub.publish(String(data='green'))
+    burst_at = time.monotonic()
+    robot.spin_until(lambda: not agent.alive() or any(
+        is_zero(m) for _, m in robot.commands_since(burst_at)), what='a stop at the goal')
+    assert robot.states[-1] == 2
+    g.spin_until(lambda: not agent.alive(), what='agent_node to finish its one episode')
+    assert agent.popen.returncode == 0, agent.log_path.read_text(errors='replace')
+    turning_after_goal = [m for t, m in robot.commands_since(burst_at + CONTROL_PERIOD + SLACK)
+                          if not is_zero(m)]
+    assert not turning_after_goal, 'commands after the goal'
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['mode'] == 'eval' and summary['greedy_success_rate'] == 1.0, summary
