@@ -259,8 +259,9 @@ def test_transitions_stop_at_the_goal_and_skip_incomplete_steps():
     experiences, counts = episode_transitions(episode, relabelled, task, tables,
                                               Extent(5, 3), Dynamics(), use_crm=False)
     # 0->1 and 1->2 need odom #1 (missing); 2->3 is decided in the goal state: nothing left.
-    assert counts == {'used': 0, 'skipped': 0, 'incomplete': 2, 'outcome': 'success'}
+    assert counts == {'used': 0, 'skipped': 0, 'incomplete': 2, 'outcome': 'success',
+                      'steps': []}
     steps[1].odom = OdometrySample(2.0, 0.0, math.pi / 2, 0.0)
     experiences, counts = episode_transitions(episode, relabelled, task, tables,
                                               Extent(5, 3), Dynamics(), use_crm=False)
-    assert counts['used'] == 2 and experiences.terminal.tolist() == [0.0, 1.0]
+    assert counts['steps'] == [0, 1] and experiences.terminal.tolist() == [0.0, 1.0]

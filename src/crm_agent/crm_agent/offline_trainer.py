@@ -385,7 +385,9 @@ class Dataset:
 def episode_transitions(episode: RecordedEpisode, relabelled: RelabelledEpisode, task,
                         tables: CounterfactualTables, extent: Extent, dynamics,
                         use_crm: bool = True) -> tuple[Transitions, dict]:
-    """CRM experiences of one episode's usable steps, and counts (used, skipped, outcome)."""
+    """CRM experiences of one episode's usable steps, and counts: ``used``, ``skipped``
+    (Twist matching no action), ``incomplete``, ``outcome`` (success, failure or truncated) and
+    ``steps`` (the k of each used step k -> k+1, in order)."""
     keep, actions, skipped, incomplete = [], [], 0, 0
     outcome = 'truncated'
     for k in range(len(episode.steps) - 1):
@@ -409,7 +411,7 @@ def episode_transitions(episode: RecordedEpisode, relabelled: RelabelledEpisode,
             outcome = 'success' if row.success else 'failure'
             break
     counts = {'used': len(keep), 'skipped': skipped, 'incomplete': incomplete,
-              'outcome': outcome}
+              'outcome': outcome, 'steps': keep}
     if not keep:
         return _empty_transitions(), counts
     index = np.asarray(keep)
