@@ -150,8 +150,9 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         metadata = self.writer.close()
-        self.get_logger().info(f'bag closed: {self.writer.folder} ({metadata.message_count} '
-                               f'messages, {len(metadata.files)} file(s))')
+        # print, not the ROS logger: after SIGINT the context (and /rosout) is already gone
+        print(f'[recorder] bag closed: {self.writer.folder} ({metadata.message_count} '
+              f'messages, {len(metadata.files)} file(s))', flush=True)
 
 
 def main(args=None) -> None:

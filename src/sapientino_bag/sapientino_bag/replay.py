@@ -18,7 +18,6 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 
 from sapientino_bag.bag_reader import BagReader, message_class
 from sapientino_bag.errors import BagError
@@ -43,7 +42,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--remap', nargs='+', default=[], metavar='OLD:=NEW',
                         help='publish a recorded topic under another name')
     parser.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
-                        help='before starting, wait until every played topic has N subscribers')
+                        help='before starting, wait until every played topic (and /clock) '
+                        'has N subscribers')
     parser.add_argument('--wait-timeout', type=float, default=30.0, metavar='S',
                         help='give up waiting for subscribers after S seconds (error)')
     args = parser.parse_args(argv)
@@ -108,8 +108,10 @@ class Player(Node):
         count, deadline = self.args.wait_for_subscribers, time.monotonic() + \
             self.args.wait_timeout
         while count > 0:
-            missing = [t for t, p in self.publishers_by_topic.items()
-                       if p.get_subscription_count() < count]
+            publishers = dict(self.publishers_by_topic)
+            if self.clock_publisher is not None:
+                publishers['/clock'] = self.clock_publisher
+            missing = [t for t, p in publishers.items() if p.get_subscription_count() < count]
             if not missing:
                 return
             if time.monotonic() > deadline:
@@ -174,8 +176,10 @@ class Player(Node):
 
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv if argv is None else argv
-    args = parse_args(remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
+    # Split by hand: rcl would take our `--remap old:=new` for a (deprecated) ROS remap rule.
+    cut = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
+    args = parse_args(argv[1:cut])
+    rclpy.init(args=argv[:1] + argv[cut:])
     player = None
     try:
         bag = BagReader(args.bag)
