@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from crm_agent.crm import decision_states, parse_dfa_step
@@ -91,6 +92,7 @@ class AgentNode(Node):
         'accel': (0.1, 'speed change of FORWARD/BACKWARD, m/s'),
         'dt': (1.0, 'simulator step, s'),
         'record_transitions': (False, 'write every real transition to run_dir/transitions.csv'),
+        'torch_threads': (1, 'torch CPU threads (1: small networks gain nothing from more)'),
     }
 
     def __init__(self) -> None:
@@ -106,6 +108,7 @@ class AgentNode(Node):
             dqn[name] = self.declare_parameter(name, default, ParameterDescriptor(
                 description=helps.get(name, ''), dynamic_typing=True)).value
         self._check_parameters()
+        torch.set_num_threads(max(1, int(self.p['torch_threads'])))
         try:
             self.config = DQNConfig.from_dict(dqn)
         except ValueError as error:
@@ -185,7 +188,7 @@ class AgentNode(Node):
             raise ConfigError(f"parameter 'mode' must be one of {', '.join(MODES)}, "
                               f"got {p['mode']!r}")
         for name in ('episodes', 'max_episode_steps', 'seed', 'eval_every', 'eval_episodes',
-                     'checkpoint_every', 'map_width', 'map_height'):
+                     'checkpoint_every', 'map_width', 'map_height', 'torch_threads'):
             if isinstance(p[name], bool) or not isinstance(p[name], int) or p[name] < 0:
                 raise ConfigError(f'parameter {name!r} must be a non-negative integer, got '
                                   f'{p[name]!r}')

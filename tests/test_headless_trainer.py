@@ -1,0 +1,144 @@
+"""crm_agent.headless_trainer and crm_agent.evaluation: the fast path without ROS."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from automaton_monitor.task import Task
+from crm_agent.checkpoint import load_checkpoint
+from crm_agent.dqn import DQNConfig
+from crm_agent.evaluation import EVAL_SEED, evaluate, evaluation_starts
+from crm_agent.features import Extent, odometry_features
+from crm_agent.headless_trainer import TrainerOptions, train
+from sapientino_sim.dynamics import Dynamics, RobotState, start_event, step, to_ros
+from sapientino_sim.maps import load_map
+
+torch.set_num_threads(1)
+
+TINY = DQNConfig(hidden=16, batch_size=16, learning_starts=20, buffer_size=5000)
+
+
+def scripted_policy(obs: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Deterministic, state-dependent, not trivially constant."""
+    key = np.floor((obs[:, 0] * 3.1 + obs[:, 1] * 1.7 + obs[:, 3] + u) * 4.0)
+    return (key.astype(np.int64) % 5 + 5) % 5
+
+
+def test_vectorised_evaluation_matches_scalar_episodes():
+    grid, task, dyn = load_map('map2_easy'), Task.from_task_string('blue,green'), Dynamics()
+    result = evaluate(scripted_policy, grid, task, dyn, n_random=12, max_steps=60)
+    x, y, theta = evaluation_starts(grid, dyn, 12)
+    extent = Extent(grid.cols, grid.rows, dyn.v_max)
+    successes, lengths = [], []
+    for i in range(13):
+        state = RobotState(x[i], y[i], theta[i], 0.0)
+        outcome = task.step(task.initial, start_event(grid, state))
+        u, length, ok = outcome.u_next, 0, outcome.success
+        while not outcome.terminal and length < 60:
+            features = odometry_features(*to_ros(grid, state), state.v, extent)
+            action = int(scripted_policy(features[None], np.array([u]))[0])
+            state, event = step(grid, dyn, state, action)
+            outcome = task.step(u, event)
+            u, length, ok = outcome.u_next, length + 1, outcome.success
+        successes.append(ok)
+        lengths.append(length)
+    assert result.episodes == 13
+    assert result.fixed_start_success == successes[0]
+    assert result.fixed_start_length == lengths[0]
+    assert result.success_rate == pytest.approx(np.mean(successes))
+    assert result.mean_length == pytest.approx(np.mean(lengths))
+
+
+def test_evaluation_starts_are_fixed_free_and_uncoloured():
+    grid, dyn = load_map('map3_hard'), Dynamics()
+    x, y, theta = evaluation_starts(grid, dyn, 100, EVAL_SEED)
+    again = evaluation_starts(grid, dyn, 100, EVAL_SEED)
+    assert all(np.array_equal(a, b) for a, b in zip((x, y, theta), again))
+    assert (x[0], y[0], theta[0]) == (2.0, 2.0, 90.0)
+    for col, row in zip(x.astype(int), y.astype(int)):
+        assert not grid.is_blocked(col, row) and grid.colour_at(col, row) is None
+    assert set(np.unique(theta[1:] % 30)) == {0.0}
+
+
+def test_standing_still_never_succeeds():
+    grid, task = load_map('map1_easy'), Task.from_task_string('blue')
+    result = evaluate(lambda o, u: np.full(len(u), 4), grid, task, n_random=5, max_steps=20)
+    assert result.success_rate == 0.0 and result.mean_length == 20.0 and not result.solved
+
+
+def test_training_run_writes_everything_and_counts_episodes_exactly(tmp_path):
+    options = TrainerOptions(map='map1_easy', episodes=7, robots=3, max_episode_steps=40,
+                             eval_every=3, eval_starts=5, run_dir=str(tmp_path), seed=2,
+                             save_buffer=True, quiet=True)
+    result = train(options, TINY)
+    assert result.episodes == 7
+    episodes = list(csv.DictReader((tmp_path / 'episodes.csv').open()))
+    assert [int(r['episode']) for r in episodes] == list(range(1, 8))
+    assert result.env_steps == sum(int(r['length']) for r in episodes)
+    evaluations = list(csv.DictReader((tmp_path / 'evaluations.csv').open()))
+    assert [int(r['episode']) for r in evaluations] == [3, 6, 7]
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert summary['episodes'] == 7 and summary['task'] == 'blue'
+    assert list((tmp_path / 'tensorboard').iterdir())
+    assert (tmp_path / 'learning_curve.png').stat().st_size > 1000
+    last = load_checkpoint(result.last_checkpoint)
+    assert last.learner.env_steps == result.env_steps
+    assert last.extent == Extent(8, 4, 0.4) and last.map_name == 'map1_easy'
+    # CRM on: one experience per decision state (blue: 2 states, 1 decision state... or more).
+    task = Task.from_description(last.dfa_description)
+    decision = int((~task.is_terminal_state).sum())
+    assert len(last.learner.buffer) == result.env_steps * decision
+    assert load_checkpoint(result.best_checkpoint).learner.updates <= result.updates
+
+
+def test_crm_off_stores_one_experience_per_step(tmp_path):
+    result = train(TrainerOptions(map='map2_easy', episodes=2, robots=2, max_episode_steps=30,
+                                  eval_every=0, eval_starts=2, crm=False, run_dir=str(tmp_path),
+                                  save_buffer=True, quiet=True, tensorboard=False), TINY)
+    assert len(load_checkpoint(result.last_checkpoint).learner.buffer) == result.env_steps
+
+
+def test_same_seed_same_run(tmp_path):
+    options = dict(map='map1_easy', episodes=3, robots=2, max_episode_steps=30, eval_every=0,
+                   eval_starts=3, quiet=True, tensorboard=False)
+    a = train(TrainerOptions(**options), TINY)
+    b = train(TrainerOptions(**options), TINY)
+    assert (a.env_steps, a.updates, a.evaluations[-1]['mean_length']) == (
+        b.env_steps, b.updates, b.evaluations[-1]['mean_length'])
+
+
+def test_learns_map1_easy(tmp_path):
+    """A real (small) learning check: one colour, random starts, a few thousand steps."""
+    result = train(TrainerOptions(map='map1_easy', episodes=30, robots=8, eval_every=10,
+                                  eval_starts=20, quiet=True, tensorboard=False, seed=0),
+                   DQNConfig())
+    assert result.best['success_rate'] >= 0.8, result.evaluations
+
+
+def test_cli_smoke_and_clear_errors(tmp_path):
+    run = [sys.executable, '-m', 'crm_agent.headless_trainer']
+    ok = subprocess.run(run + ['--map', 'map1_easy', '--episodes', '2', '--robots', '2',
+                               '--max-episode-steps', '20', '--eval-starts', '2',
+                               '--hidden', '8', '--learning-starts', '5', '--no-tensorboard',
+                               '--run-dir', str(tmp_path)],
+                        capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0, ok.stderr
+    assert 'best checkpoint' in ok.stdout
+
+
+
+@pytest.mark.parametrize('args,message', [(['--map', 'no_such_map'], 'no_such_map'),
+                                          (['--gamma', '2'], 'gamma'),
+                                          (['--task', 'F(purple'], 'purple'),
+                                          (['--checkpoint', 'missing.pt'], 'missing.pt')])
+def test_bad_input_is_a_clear_error(args, message, capsys):
+    from crm_agent.headless_trainer import main
+
+    assert main(args + ['--no-tensorboard', '--quiet']) == 2
+    err = capsys.readouterr().err
+    assert message in err and 'Traceback' not in err
