@@ -244,3 +244,33 @@ def test_colour_events_between_control_steps_are_all_seen(ros_graph, tmp_path):
     assert not turning_after_goal, 'commands after the goal'
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['mode'] == 'eval' and summary['greedy_success_rate'] == 1.0, summary
+
+
+def test_a_new_run_restarts_the_task_on_a_robot_that_cannot_reset(ros_graph, tmp_path):
+    """A robot without a ``reset`` service: the operator puts it back and starts the agent
+    again while the monitor still holds the last episode's goal state. The new run must start
+    a new task episode (``dfa/reset``) and drive, not report the old goal as its own."""
+    g = ros_graph
+    checkpoint = scripted_checkpoint(tmp_path / 'scripted.pt',
+                                     {0: Action.FORWARD, 1: Action.LEFT})
+    g.start_node('monitor_node', 'automaton_monitor', 'monitor_node', ros_args(params={
+        'task': 'blue,green', 'mode': 'realtime', 'map_colours': ['blue', 'green']}))
+    robot = ScriptedRobot(g)
+    g.wait_matched(robot.colour_pub, timeout=STARTUP_TIMEOUT)
+    robot.spin_until(lambda: robot.states[-1:] == [0], timeout=STARTUP_TIMEOUT,
+                     what='the monitor in its initial state')
+    robot.colour_pub.publish(String(data='blue'))   # the last episode reached the goal
+    robot.colour_pub.publish(String(data='green'))
+    robot.spin_until(lambda: robot.states[-1:] == [2], what='the monitor at the goal')
+
+    robot.v = 0.2
+    agent = g.start_node('agent_node', 'crm_agent', 'agent_node', ros_args(params={
+        'mode': 'eval', 'lockstep': False, 'checkpoint': str(checkpoint),
+        'control_period': CONTROL_PERIOD, 'odom_timeout': ODOM_TIMEOUT, 'episodes': 1,
+        'max_episode_steps': 100000, 'run_dir': str(tmp_path / 'run')}))
+    robot.spin_until(lambda: not agent.alive() or any(
+        forward_from(0.2)(m) for _, m in robot.commands), timeout=STARTUP_TIMEOUT,
+        what='the new run to drive')
+    assert agent.alive(), ('agent_node ended at once: it took the monitor\'s old goal state '
+                           'for its own episode\n' + agent.log_path.read_text(errors='replace'))
+    assert robot.states[-1] == 0, 'the monitor was not reset for the new episode'
