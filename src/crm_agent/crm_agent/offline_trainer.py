@@ -46,9 +46,8 @@ import numpy as np
 import torch
 
 from crm_agent.checkpoint import save_checkpoint
-from crm_agent.crm import (DFA_STEP_OFFSET, CounterfactualTables, DfaStepRecord,
-                           concat_transitions, crm_from_tables, parse_dfa_step,
-                           tables_from_task)
+from crm_agent.crm import (CounterfactualTables, DfaStepRecord, concat_transitions,
+                           crm_from_tables, parse_dfa_step, tables_from_task)
 from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args, update, update_target
 from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
 from crm_agent.features import OBS_DIM, Extent, odometry_features_batch
@@ -747,12 +746,12 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     evaluation = result.evaluation
     if evaluation is not None:
+        fixed = (f'ok in {evaluation["fixed_start_length"]} steps'
+                 if evaluation['fixed_start_success'] else 'fail')
         print(f'greedy evaluation: success {evaluation["success_rate"]:.1%} over '
               f'{evaluation["episodes"]} episodes (random starts '
-              f'{evaluation["random_success_rate"]:.1%}, fixed start '
-              f'{"ok in " + str(evaluation["fixed_start_length"]) + " steps" if evaluation["fixed_start_success"] else "fail"}), '  # noqa: E501
-              f'mean length {evaluation["mean_length"]:.1f} steps, solved '
-              f'{evaluation["solved"]}')
+              f'{evaluation["random_success_rate"]:.1%}, fixed start {fixed}), mean length '
+              f'{evaluation["mean_length"]:.1f} steps, solved {evaluation["solved"]}')
     print(f'done: {result.updates} updates in {result.wall_s:.1f} s; checkpoint '
           f'{result.checkpoint}' + (f'; best {result.best_checkpoint}'
                                     if result.best_checkpoint else ''))
