@@ -138,7 +138,9 @@ class RecorderNode(Node):
                                f'({request.reliability}, {request.durability})')
 
     def record(self, topic: str, data: bytes, info: dict) -> None:
-        log_time = time.time_ns()
+        # The middleware's reception time, not the callback's: when the executor falls behind,
+        # it serves ready subscriptions in creation order, which would reorder topics.
+        log_time = info.get('received_timestamp') or time.time_ns()
         try:
             self.writer.write(topic, data, log_time, info.get('source_timestamp') or log_time,
                               info.get('publication_sequence_number') or 0)
