@@ -57,20 +57,24 @@ def stop(proc: subprocess.Popen, timeout: float = 60.0) -> None:
             proc.wait()
 
 
-def measure_rate(work: Path, robots: int, total_steps: int, max_steps: int, seed: int) -> dict:
-    run_dir = work / f'rate_{robots}'
+def measure_rate(work: Path, robots: int, total_steps: int, max_steps: int, seed: int,
+                 agent_params: list[str]) -> dict:
+    label = ''.join(f'_{p.replace(":=", "-")}' for p in agent_params)
+    run_dir = work / f'rate_{robots}{label}'
     run_dir.mkdir(parents=True)
     episodes = max(robots, total_steps // max_steps)
     started = time.monotonic()
     # Fixed start, no evaluation episodes: every robot runs full-length training episodes.
     proc = launch(run_dir, robots, episodes, max_steps, seed,
-                  ['--agent-param', 'eval_every:=0', '--agent-param', 'checkpoint_every:=0'])
+                  ['--agent-param', 'eval_every:=0', '--agent-param', 'checkpoint_every:=0',
+                   *[a for p in agent_params for a in ('--agent-param', p)]])
     try:
         proc.wait(timeout=900)
     finally:
         stop(proc)
     summary = json.loads((run_dir / 'summary.json').read_text())
-    return {'robots': robots, 'episodes': summary['episodes'], 'env_steps': summary['env_steps'],
+    return {'robots': robots, 'agent_params': agent_params,
+            'episodes': summary['episodes'], 'env_steps': summary['env_steps'],
             'agent_wall_s': summary['wall_time_s'], 'steps_per_s': summary['steps_per_s'],
             'launcher_wall_s': round(time.monotonic() - started, 1)}
 
@@ -140,6 +144,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='robot counts for the steps/s runs (default: 1 2 4)')
     parser.add_argument('--rate-steps', type=int, default=3000,
                         help='env steps (all robots) of each steps/s run (default: 3000)')
+    parser.add_argument('--rate-agent-param', action='append', default=[],
+                        metavar='NAME:=VALUE', help='extra agent parameter of the steps/s runs, '
+                        'e.g. train_every:=4 (repeatable)')
     parser.add_argument('--solve', type=int, nargs='*', default=[1, 4],
                         help='robot counts for the time-to-95%% runs (default: 1 4)')
     parser.add_argument('--max-episode-steps', type=int, default=200,
@@ -159,16 +166,17 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     print(f'robots_bench: runs in {work}', flush=True)
 
-    rates = [measure_rate(work, n, args.rate_steps, args.max_episode_steps, args.seed)
-             for n in args.rates]
+    rates = [measure_rate(work, n, args.rate_steps, args.max_episode_steps, args.seed,
+                          args.rate_agent_param) for n in args.rates]
     solves = [measure_time_to_solve(work, n, args.max_episodes, args.max_episode_steps,
                                     args.seed, args.checkpoint_every, args.time_cap)
               for n in args.solve]
 
-    print('\n| robots | env steps | agent wall (s) | env steps/s (all robots) |')
-    print('|---|---|---|---|')
+    print('\n| robots | agent parameters | env steps | agent wall (s) | env steps/s (all robots) |')
+    print('|---|---|---|---|---|')
     for r in rates:
-        print(f'| {r["robots"]} | {r["env_steps"]} | {r["agent_wall_s"]} | {r["steps_per_s"]} |')
+        print(f'| {r["robots"]} | {" ".join(r["agent_params"]) or "defaults"} | '
+              f'{r["env_steps"]} | {r["agent_wall_s"]} | {r["steps_per_s"]} |')
     print('\n| robots | wall time to 95 % greedy success (s) | training episodes | env steps |')
     print('|---|---|---|---|')
     for s in solves:
