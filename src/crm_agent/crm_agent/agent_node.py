@@ -8,7 +8,9 @@ outputs: docs/crm_agent.md.
 Per robot namespace ``ns`` (parameter ``robots``; ``''`` = the node's own namespace) it
 subscribes ``ns/odom``, ``ns/dfa/step``, ``ns/dfa/description`` (latched), ``ns/dfa/state``
 (latched, real-time mode) and ``ns/map`` (latched OccupancyGrid, for the extent), publishes
-``ns/cmd_vel`` and calls ``ns/dfa/reset`` and ``ns/reset`` (std_srvs/Trigger).
+``ns/cmd_vel`` and calls ``ns/dfa/reset`` and ``ns/reset`` (std_srvs/Trigger). ``ns/odom`` is
+reliable in lockstep (every step counts) and best-effort in real-time mode (matches robots that
+publish it best-effort as well as reliable ones; only the newest message counts there).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from crm_agent.learner import Learner
 from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.lockstep import (TRANSITION_FIELDS, Act, EpisodeOver, LockstepAgent, Odometry,
                                 Phase, RobotLockstep)
+from crm_agent.realtime import LatestOdometry
 from crm_agent.run_log import RunLog
 from crm_agent.twist import action_to_twist
 
@@ -48,8 +51,14 @@ from std_srvs.srv import Trigger
 STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Real-time odometry: a best-effort subscription matches best-effort publishers (common for robot
+# drivers) and reliable ones; a lost message only means acting on the previous one.
+REALTIME_ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 WARN_PERIOD_S = 5.0
 MODES = ('train', 'eval')
+# realtime_steps values other than a running episode's tick count
+RT_RESETTING = -2   # dfa/reset (and the robot's reset) requested, not answered yet: hold still
+RT_OVER = -1        # this robot's episode is over and no other one follows: hold still
 
 
 class ConfigError(ValueError):
@@ -150,9 +159,11 @@ class AgentNode(Node):
         self.robots = {name: RobotLockstep(name) for name in self.robot_names}
         self.progress_at = {name: time.monotonic() for name in self.robot_names}
         self.cmd_pubs, self.reset_clients, self.dfa_reset_clients = {}, {}, {}
-        self.latest_odom: dict[str, tuple[Odometry, float]] = {}
+        self.latest_odometry = {name: LatestOdometry() for name in self.robot_names}
         self.latest_dfa_state: dict[str, int] = {}
-        self.realtime_steps = {name: 0 for name in self.robot_names}
+        self.realtime_steps = {name: RT_RESETTING for name in self.robot_names}
+        self.realtime_started = 0   # real-time episodes begun, all robots together
+        odom_qos = STEP_QOS if self.p['lockstep'] else REALTIME_ODOM_QOS
         self.subscriptions_ = []
         for name in self.robot_names:
             self.cmd_pubs[name] = self.create_publisher(Twist, _topic(name, 'cmd_vel'), STEP_QOS)
@@ -160,7 +171,7 @@ class AgentNode(Node):
             self.dfa_reset_clients[name] = self.create_client(Trigger, _topic(name, 'dfa/reset'))
             self.subscriptions_ += [
                 self.create_subscription(OdometryMsg, _topic(name, 'odom'),
-                                         lambda m, n=name: self.on_odom(n, m), STEP_QOS),
+                                         lambda m, n=name: self.on_odom(n, m), odom_qos),
                 self.create_subscription(Float64MultiArray, _topic(name, 'dfa/step'),
                                          lambda m, n=name: self.on_dfa_step(n, m), STEP_QOS),
                 self.create_subscription(String, _topic(name, 'dfa/description'),
@@ -266,8 +277,10 @@ class AgentNode(Node):
             return
         if self.description is None or self.extent is None:
             return
-        clients = list(self.dfa_reset_clients.values()) + list(self.reset_clients.values())
-        if self.p['lockstep'] and not all(c.service_is_ready() for c in clients):
+        missing = self._missing_for_start()
+        if missing:
+            self.get_logger().info(f'waiting for {", ".join(missing)}',
+                                   throttle_duration_sec=WARN_PERIOD_S)
             return
         try:
             self._build()
@@ -281,8 +294,27 @@ class AgentNode(Node):
             for name in self.robot_names:
                 self.start_episode(name)
         else:
+            for name in self.robot_names:
+                self._realtime_begin(name)
             self.control_timer = self.create_timer(self.p['control_period'], self.on_control)
 
+    def _missing_for_start(self) -> list[str]:
+        """What start-up still waits for, besides the task and the extent.
+
+        Lockstep needs every robot's ``dfa/reset`` and ``reset``. Real-time mode needs
+        ``dfa/reset`` (the first episode starts a new task episode, whatever a previous run left
+        in the monitor) and the monitor's latched ``dfa/state``: once that old value is in, the
+        state published after the reset is the only newer one.
+        """
+        missing = []
+        for name in self.robot_names:
+            services = [self.dfa_reset_clients[name]]
+            if self.p['lockstep']:
+                services.append(self.reset_clients[name])
+            missing += [f'service {c.srv_name}' for c in services if not c.service_is_ready()]
+            if not self.p['lockstep'] and name not in self.latest_dfa_state:
+                missing.append(f'topic {_topic(name, "dfa/state")}')
+        return missing
     def _build(self) -> None:
         description = self.description
         n_states = int(description['n_states'])
@@ -371,10 +403,19 @@ class AgentNode(Node):
             self.get_logger().warning(f'{_topic(name, "odom")}: message dropped ({error})',
                                       throttle_duration_sec=WARN_PERIOD_S)
             return
-        self.latest_odom[name] = (odometry, time.monotonic())
-        if self.agent is not None and self.p['lockstep']:
-            self.robots[name].on_odometry(odometry)
-            self._advance(name)
+        if self.p['lockstep']:
+            # Counted, not ordered by stamp: message #k is step k (crm_agent.lockstep).
+            if self.agent is not None:
+                self.robots[name].on_odometry(odometry)
+                self._advance(name)
+            return
+        latest = self.latest_odometry[name]
+        held = latest.held_stamp_ns
+        if not latest.offer(odometry, time.monotonic()):
+            self.get_logger().warning(
+                f'{_topic(name, "odom")}: stamp {odometry.stamp_ns} ns is not newer than the '
+                f'held {held} ns (out of order or repeated): message dropped',
+                throttle_duration_sec=WARN_PERIOD_S)
 
     def _odometry(self, msg: OdometryMsg) -> Odometry:
         pose, q = msg.pose.pose.position, msg.pose.pose.orientation
@@ -507,57 +548,89 @@ class AgentNode(Node):
                 self._publish_zero(name)
 
     def _control(self, name: str, now: float) -> None:
-        latest = self.latest_odom.get(name)
+        odometry = self.latest_odometry[name].fresh(now, self.p['odom_timeout'])
         u = self.latest_dfa_state.get(name)
-        if latest is None or now - latest[1] > self.p['odom_timeout'] or u is None:
+        if odometry is None or u is None:
             self.get_logger().warning(
                 f'robot {name!r}: no fresh odometry (or DFA state): holding still',
                 throttle_duration_sec=WARN_PERIOD_S)
             self._publish_zero(name)
             return
-        if self.realtime_steps[name] < 0:  # over or resetting: hold still
+        if self.realtime_steps[name] < 0:  # resetting, or over: hold still
             self._publish_zero(name)
             return
         if u in self.terminal_states or self.realtime_steps[name] >= self.p['max_episode_steps']:
             self._publish_zero(name)
-            if self.realtime_steps[name] >= 0:
-                success = u in set(self.description['accepting'])
-                row = {'episode': len(self.greedy_rows) + 1, 'robot': name,
-                       'env_steps': 0, 'updates': self.learner.updates,
-                       'length': self.realtime_steps[name], 'return': float('nan'),
-                       'success': success, 'epsilon': 0.0, 'greedy': True,
-                       'wall_s': round(now - self.started_wall, 3)}
-                self.greedy_rows.append(row)
-                self.log.episode(row)
-                self._progress(row)
-                self.realtime_steps[name] = -1  # this robot's episode is over
-                self._realtime_next(name)
+            row = {'episode': len(self.greedy_rows) + 1, 'robot': name,
+                   'env_steps': 0, 'updates': self.learner.updates,
+                   'length': self.realtime_steps[name], 'return': float('nan'),
+                   'success': u in set(self.description['accepting']), 'epsilon': 0.0,
+                   'greedy': True, 'wall_s': round(now - self.started_wall, 3)}
+            self.greedy_rows.append(row)
+            self.log.episode(row)
+            self._progress(row)
+            self.realtime_steps[name] = RT_OVER
+            self._realtime_next(name)
             return
-        odometry = latest[0]
         action = int(self.learner.act(odometry.features[None], np.array([u]), greedy=True)[0])
         self._publish(name, action, odometry.v)
         self.realtime_steps[name] += 1
 
     def _realtime_next(self, name: str) -> None:
         """Another real-time episode if one is wanted and the robot can be reset, else stop."""
-        wanted = len(self.greedy_rows) + sum(1 for s in self.realtime_steps.values() if s >= 0)
         clients = (self.dfa_reset_clients[name], self.reset_clients[name])
-        if wanted < self.p['episodes'] and all(c.service_is_ready() for c in clients):
-            def after_sim_reset(_future, n=name):
-                self.realtime_steps[n] = 0
-
-            def after_dfa_reset(_future, n=name):
-                # The monitor is back in the initial state (it also republishes dfa/state, which
-                # may arrive before or after this response; both say the same).
-                self.latest_dfa_state[n] = int(self.description['initial'])
-                self.reset_clients[n].call_async(Trigger.Request()).add_done_callback(
-                    after_sim_reset)
-
-            self.dfa_reset_clients[name].call_async(Trigger.Request()).add_done_callback(
-                after_dfa_reset)
-            self.realtime_steps[name] = -2  # resetting
-        elif all(s == -1 for s in self.realtime_steps.values()):
+        if self.realtime_started < self.p['episodes'] and all(
+                c.service_is_ready() for c in clients):
+            self._realtime_begin(name)
+        elif all(s == RT_OVER for s in self.realtime_steps.values()):
             self.done = True
+
+    def _realtime_begin(self, name: str) -> None:
+        """Start a real-time episode: a new task episode in the monitor (``dfa/reset``), then
+        the robot's ``reset`` if it offers one; the robot holds still until both answered.
+
+        The first episode of a run resets the monitor too: a robot that cannot reset is put
+        back by hand, and the monitor may still hold the last run's goal state."""
+        if self.realtime_started >= self.p['episodes']:
+            self.realtime_steps[name] = RT_OVER
+            if all(s == RT_OVER for s in self.realtime_steps.values()):
+                self.done = True
+            return
+        self.realtime_started += 1
+        self.realtime_steps[name] = RT_RESETTING
+        self._realtime_reset(name)
+
+    def _realtime_reset(self, name: str) -> None:
+        def retry(service: str, problem: str) -> None:
+            self.get_logger().error(f'{_topic(name, service)} failed ({problem}); retrying',
+                                    throttle_duration_sec=WARN_PERIOD_S)
+            self._realtime_reset(name)
+
+        def after_robot_reset(future) -> None:
+            problem = _trigger_problem(future)
+            if problem:
+                retry('reset', problem)
+                return
+            # The robot was moved: only odometry that arrives from now on describes it.
+            self.latest_odometry[name].forget()
+            self.realtime_steps[name] = 0
+
+        def after_dfa_reset(future) -> None:
+            problem = _trigger_problem(future)
+            if problem:
+                retry('dfa/reset', problem)
+                return
+            # The monitor is back in the initial state (it also republishes dfa/state, which
+            # may arrive before or after this response; both say the same).
+            self.latest_dfa_state[name] = int(self.description['initial'])
+            if self.reset_clients[name].service_is_ready():
+                self.reset_clients[name].call_async(Trigger.Request()).add_done_callback(
+                    after_robot_reset)
+            else:  # a robot that cannot reset: the episode starts where it stands
+                self.realtime_steps[name] = 0
+
+        self.dfa_reset_clients[name].call_async(Trigger.Request()).add_done_callback(
+            after_dfa_reset)
 
     def _publish_zero(self, name: str) -> None:
         self.cmd_pubs[name].publish(Twist())
@@ -615,6 +688,19 @@ class AgentNode(Node):
                 plot_learning_curve(self.run_dir, title=f'agent_node {self.mode}: '
                                                         f'{summary["task"]}')
         return summary
+
+
+def _trigger_problem(future) -> str | None:
+    """Why a std_srvs/Trigger call failed, or None when it succeeded."""
+    try:
+        response = future.result()
+    except Exception as error:  # a failed call must not kill the node
+        return repr(error)
+    if response is None:
+        return 'no response'
+    if not response.success:
+        return f'success false: {response.message[:80]!r}'
+    return None
 
 
 def _task_key(description: dict) -> tuple:
