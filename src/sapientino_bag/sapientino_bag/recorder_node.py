@@ -8,7 +8,15 @@ Parameters: ``output`` (bag folder; default ``bags/rosbag2_<date>-<time>``), ``t
 (string list, empty = all), ``exclude`` (regex), ``include_hidden`` (bool), ``max_bag_size``
 (bytes, 0 = no split), ``max_bag_duration`` (s, 0 = no split), ``compression`` (zstd|none),
 ``chunk_interval`` (s; an open chunk is written at least this often, bounding what SIGKILL
-loses), ``discovery_period`` (s). SIGINT/SIGTERM close the bag (summary and metadata.yaml).
+loses), ``discovery_period`` (s), ``batch_period`` (s between takes of the pending messages).
+SIGINT/SIGTERM close the bag (summary and metadata.yaml).
+
+Messages are not delivered one callback at a time: the executor never waits on the recorder's
+subscriptions (:class:`TakenInBatches`); a timer takes every pending message of every topic each
+``batch_period`` and writes them in order of reception. Waking the rclpy executor costs several
+times what writing a message costs (it rebuilds its wait set over every entity of the node for
+each wake-up), and recording latency does not matter, only that nothing is lost: the middleware
+keeps up to ``QUEUE_DEPTH`` messages per topic between two takes.
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ import importlib
 import time
 
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -30,6 +39,36 @@ from sapientino_bag.qos_profile import QosProfile, adapt_request_to_offers
 from sapientino_bag.topic_selection import TopicSelection, absolute
 
 QUEUE_DEPTH = 100
+
+
+class TakenInBatches(CallbackGroup):
+    """Subscriptions the executor leaves alone: the recorder takes their messages itself.
+
+    An executor only waits on, and runs, entities whose callback group can execute them.
+    """
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def take_pending(subscription) -> list[tuple[bytes, dict]]:
+    """Every message waiting in a raw subscription, oldest first, with its message info.
+
+    The call rclpy's own executors and ``wait_for_message`` make to take one message.
+    """
+    taken = []
+    with subscription.handle:
+        while True:
+            message = subscription.handle.take_message(subscription.msg_type, True)
+            if message is None:
+                return taken
+            taken.append(message)
 
 
 def qos_from_rclpy(profile: QoSProfile) -> QosProfile:
@@ -79,6 +118,7 @@ class RecorderNode(Node):
         self.declare_parameter('compression', 'zstd')
         self.declare_parameter('chunk_interval', 1.0)
         self.declare_parameter('discovery_period', 0.1)
+        self.declare_parameter('batch_period', 0.05)
         param = self.get_parameter
         try:
             topics = list(param('topics').value or [])
@@ -95,7 +135,12 @@ class RecorderNode(Node):
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: set[str] = set()
         self._last_write_error = 0.0
+        self.batch_group = TakenInBatches()
+        batch_period = float(param('batch_period').value)
+        if not 0.0 < batch_period <= 1.0:
+            raise ValueError(f"parameter 'batch_period' must be in (0, 1] s, got {batch_period}")
         self.timer = self.create_timer(float(param('discovery_period').value), self.discover)
+        self.batch_timer = self.create_timer(batch_period, self.take_and_write)
         self.get_logger().info(f'recording to {self.writer.folder}')
         self.discover()
 
@@ -129,18 +174,30 @@ class RecorderNode(Node):
                                         type_hash if type_hash.startswith('RIHS') else ''))
         request = adapt_request_to_offers(offers, QUEUE_DEPTH)
 
-        def on_message(data: bytes, info: dict) -> None:
-            self.record(topic, data, info)
+        def never_called(data: bytes) -> None:
+            raise AssertionError('the recorder takes its messages in batches')
 
         self.subscriptions_by_topic[topic] = self.create_subscription(
-            msg_type, topic, on_message, qos_to_rclpy(request), raw=True)
+            msg_type, topic, never_called, qos_to_rclpy(request), raw=True,
+            callback_group=self.batch_group)
         self.get_logger().info(f'recording {topic} [{type_name}] '
                                f'({request.reliability}, {request.durability})')
 
-    def record(self, topic: str, data: bytes, info: dict) -> None:
-        # The middleware's reception time, not the callback's: when the executor falls behind,
-        # it serves ready subscriptions in creation order, which would reorder topics.
-        log_time = info.get('received_timestamp') or time.time_ns()
+    def take_and_write(self) -> None:
+        """Write every pending message of every topic, in order of reception."""
+        batch = []
+        for topic, subscription in self.subscriptions_by_topic.items():
+            for data, info in take_pending(subscription):
+                # The middleware's reception time, not the time of the take: a batch holds
+                # messages of several topics received over ``batch_period``.
+                log_time = info.get('received_timestamp') or time.time_ns()
+                batch.append((log_time, topic, data, info))
+        batch.sort(key=lambda item: item[0])
+        for log_time, topic, data, info in batch:
+            self.record(topic, data, log_time, info)
+        self.writer.poll()
+
+    def record(self, topic: str, data: bytes, log_time: int, info: dict) -> None:
         try:
             self.writer.write(topic, data, log_time, info.get('source_timestamp') or log_time,
                               info.get('publication_sequence_number') or 0)
@@ -151,6 +208,10 @@ class RecorderNode(Node):
                 self.get_logger().error(f'cannot write {topic} to the bag: {exc}')
 
     def close(self) -> None:
+        try:
+            self.take_and_write()   # what arrived since the last batch
+        except Exception as exc:    # after shutdown the middleware may refuse; keep the rest
+            print(f'[recorder] last messages not taken: {exc!r}', flush=True)
         metadata = self.writer.close()
         # print, not the ROS logger: after SIGINT the context (and /rosout) is already gone
         print(f'[recorder] bag closed: {self.writer.folder} ({metadata.message_count} '
