@@ -4,6 +4,9 @@ The agent drives on a timer (``lockstep:=false``) from the latest odometry and t
 latched ``dfa/state``; here the test client plays the robot: it publishes ``odom`` with the
 stamps it chooses and ``colour`` events, and records every ``cmd_vel``.
 
+The odometry rule itself (newest stamp wins, staleness from the newest message's arrival) is
+tested first on its core, :class:`crm_agent.realtime.LatestOdometry`, without ROS.
+
 The checkpoint is *scripted*, not trained, so that each command tells which inputs the agent
 used: its network ignores the observation and picks FORWARD in DFA state 0 and LEFT in state 1.
 FORWARD's Twist is ``linear.x = v + 0.1`` with ``v`` the speed of the odometry used, so the
@@ -17,6 +20,7 @@ import json
 import math
 import time
 
+import numpy as np
 import pytest
 import torch
 
@@ -30,12 +34,15 @@ from crm_agent.checkpoint import save_checkpoint
 from crm_agent.dqn import DQNConfig
 from crm_agent.features import OBS_DIM, Extent
 from crm_agent.learner import Learner
+from crm_agent.lockstep import Odometry as AgentOdometry
+from crm_agent.realtime import LatestOdometry
 from crm_agent.twist import Action
 from sapientino_launch.process_group import ros_args
 
 torch.set_num_threads(1)
 
 STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+BEST_EFFORT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 CONTROL_PERIOD = 0.05   # s
 ODOM_TIMEOUT = 0.3      # s
 # Scheduling slack on this shared 2-core machine (timer and DDS latency under load), s.
@@ -63,9 +70,9 @@ def scripted_checkpoint(path, actions_by_state: dict[int, Action]):
 class ScriptedRobot:
     """The test client as a robot: ``odom`` out (stamps chosen by the test), ``cmd_vel`` in."""
 
-    def __init__(self, g) -> None:
+    def __init__(self, g, odom_qos: QoSProfile = STEP_QOS) -> None:
         self.g = g
-        self.odom_pub = g.node.create_publisher(Odometry, 'odom', STEP_QOS)
+        self.odom_pub = g.node.create_publisher(Odometry, 'odom', odom_qos)
         self.colour_pub = g.node.create_publisher(String, 'colour', STEP_QOS)
         self.commands: list[tuple[float, Twist]] = []   # (receive time.monotonic(), Twist)
         g.node.create_subscription(Twist, 'cmd_vel',
@@ -124,7 +131,8 @@ def forward_from(v: float):
     return lambda m: m.linear.x == pytest.approx(v + 0.1) and m.angular.z == 0.0
 
 
-def start_graph(g, tmp_path, actions_by_state, **agent_params):
+def start_graph(g, tmp_path, actions_by_state, odom_qos: QoSProfile = STEP_QOS,
+                **agent_params):
     checkpoint = scripted_checkpoint(tmp_path / 'scripted.pt', actions_by_state)
     g.start_node('monitor_node', 'automaton_monitor', 'monitor_node', ros_args(params={
         'task': 'blue,green', 'mode': 'realtime', 'map_colours': ['blue', 'green']}))
@@ -133,7 +141,7 @@ def start_graph(g, tmp_path, actions_by_state, **agent_params):
               'max_episode_steps': 100000, 'run_dir': str(tmp_path / 'run')}
     params.update(agent_params)
     agent = g.start_node('agent_node', 'crm_agent', 'agent_node', ros_args(params=params))
-    robot = ScriptedRobot(g)
+    robot = ScriptedRobot(g, odom_qos)
     # Start-up (torch and flloat imports) takes long on a loaded machine.
     g.wait_matched(robot.odom_pub, timeout=STARTUP_TIMEOUT)
     g.wait_matched(robot.colour_pub, timeout=STARTUP_TIMEOUT)
@@ -141,6 +149,59 @@ def start_graph(g, tmp_path, actions_by_state, **agent_params):
                      what='the monitor in its initial state')
     return agent, robot
 
+
+def agent_odom_reliability(g, node_name: str = 'agent_node') -> ReliabilityPolicy | None:
+    """Reliability of ``node_name``'s subscription to ``odom`` (None: not subscribed)."""
+    for info in g.node.get_subscriptions_info_by_topic('odom'):
+        if info.node_name == node_name:
+            return info.qos_profile.reliability
+    return None
+
+
+# -- the odometry rule, without ROS ------------------------------------------------------------
+
+def odometry(stamp_ns: int, v: float = 0.0) -> AgentOdometry:
+    return AgentOdometry(np.zeros(OBS_DIM), v, stamp_ns)
+
+
+def test_only_a_newer_stamp_replaces_the_held_odometry():
+    latest = LatestOdometry()
+    assert latest.fresh(0.0, 1.0) is None                  # nothing yet
+    assert latest.offer(odometry(200, v=0.3), received_s=10.0)
+    assert not latest.offer(odometry(100, v=0.0), received_s=10.1)   # older: out of order
+    assert not latest.offer(odometry(200, v=0.0), received_s=10.2)   # repeated stamp
+    assert latest.fresh(10.2, 1.0).v == 0.3 and latest.dropped == 2
+    assert latest.offer(odometry(201, v=0.2), received_s=10.3)
+    assert latest.fresh(10.3, 1.0).v == 0.2 and latest.held_stamp_ns == 201
+
+
+def test_staleness_counts_from_the_newest_accepted_message():
+    latest = LatestOdometry()
+    latest.offer(odometry(500), received_s=1.0)
+    for t in (1.2, 1.4, 1.6):                              # repeats keep arriving
+        latest.offer(odometry(500), received_s=t)
+    assert latest.fresh(1.5, timeout_s=0.5) is not None
+    assert latest.fresh(1.6, timeout_s=0.5) is None        # 0.6 s after the accepted one
+
+
+def test_unstamped_odometry_is_taken_in_arrival_order():
+    latest = LatestOdometry()
+    assert latest.offer(odometry(300, v=0.1), 0.0)
+    assert latest.offer(odometry(0, v=0.2), 0.1)           # no stamp: no order to check
+    assert latest.offer(odometry(0, v=0.3), 0.2)
+    assert latest.fresh(0.2, 1.0).v == 0.3
+    assert latest.offer(odometry(5, v=0.4), 0.3)           # any stamp is newer than none
+
+
+def test_forget_after_a_reset_accepts_a_restarted_clock():
+    latest = LatestOdometry()
+    latest.offer(odometry(9_000), 0.0)
+    latest.forget()
+    assert latest.fresh(0.0, 1.0) is None
+    assert latest.offer(odometry(10), 0.1)                 # e.g. a simulator restarted at t = 0
+
+
+# -- agent_node against the scripted robot -----------------------------------------------------
 
 def test_stale_odometry_stops_the_robot_and_control_resumes(ros_graph, tmp_path):
     g = ros_graph
@@ -274,3 +335,22 @@ def test_a_new_run_restarts_the_task_on_a_robot_that_cannot_reset(ros_graph, tmp
     assert agent.alive(), ('agent_node ended at once: it took the monitor\'s old goal state '
                            'for its own episode\n' + agent.log_path.read_text(errors='replace'))
     assert robot.states[-1] == 0, 'the monitor was not reset for the new episode'
+
+
+def test_a_best_effort_odometry_publisher_drives_the_agent(ros_graph, tmp_path):
+    """Robot drivers often publish odometry best-effort; a reliable subscription would never
+    match them. In real-time mode the agent subscribes best-effort (which also matches the
+    reliable publishers of the other tests)."""
+    g = ros_graph
+    agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT},
+                               odom_qos=BEST_EFFORT_QOS)
+    assert agent_odom_reliability(g) == ReliabilityPolicy.BEST_EFFORT
+    robot.v = 0.2
+    robot.spin_until(lambda: any(forward_from(0.2)(m) for _, m in robot.commands),
+                     timeout=30, what='the agent driving from best-effort odometry')
+    robot.colour_pub.publish(String(data='blue'))
+    sent_at = time.monotonic()
+    robot.spin_until(lambda: any(m.angular.z == pytest.approx(TURN_RATE)
+                                 for _, m in robot.commands_since(sent_at)),
+                     what='LEFT after the blue event (DFA state 1)')
+    assert agent.alive()
