@@ -17,6 +17,15 @@ def read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(handle))
 
 
+def training_rows(rows: list[dict]) -> list[dict]:
+    """The training episodes of ``episodes.csv``, in order.
+
+    agent_node logs its greedy episodes in the same file (``greedy`` = 1, numbered on their own),
+    so plotting every row would draw the curve back and forth.
+    """
+    return [row for row in rows if row.get('greedy', '0') in ('0', '')]
+
+
 def plot_learning_curve(run_dir: str | Path, png: str | Path | None = None,
                         title: str = '') -> Path | None:
     """Training success (running mean) and greedy evaluation success against episodes.
@@ -24,7 +33,7 @@ def plot_learning_curve(run_dir: str | Path, png: str | Path | None = None,
     Returns the PNG path, or None when there is nothing to plot or matplotlib is missing.
     """
     run_dir = Path(run_dir)
-    episodes = read_csv(run_dir / 'episodes.csv')
+    episodes = training_rows(read_csv(run_dir / 'episodes.csv'))
     evaluations = read_csv(run_dir / 'evaluations.csv')
     if not episodes and not evaluations:
         return None
