@@ -167,3 +167,45 @@ def test_bad_hyperparameters_are_named():
         DQNConfig(gamma=1.5).validate()
     with pytest.raises(ValueError, match='unknown DQN hyperparameter.*lr'):
         DQNConfig.from_dict({'lr': 0.1})
+
+
+def test_numpy_update_matches_the_torch_update_and_shares_the_state():
+    """The learner's fast numpy path is the torch update, clipping, Adam and Polyak step."""
+    import copy
+
+    from crm_agent.dqn import NumpyDQN
+
+    rng = np.random.default_rng(0)
+    torch.manual_seed(0)
+    config = DQNConfig(hidden=8, max_grad_norm=0.5, tau=0.1, learning_rate=1e-2, gamma=0.9)
+    ref = GatedExpertQNetwork(6, 4, 5, 8)
+    ref_target = copy.deepcopy(ref)
+    net, net_target = copy.deepcopy(ref), copy.deepcopy(ref)
+    ref_optim = torch.optim.Adam(ref.parameters(), lr=config.learning_rate)
+    optim = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    fast = NumpyDQN(net, net_target, optim, config)
+    for _ in range(6):
+        size = 40
+        batch = Transitions(rng.standard_normal((size, 6), dtype=np.float32),
+                            rng.integers(0, 3, size), rng.integers(0, 5, size),
+                            rng.standard_normal(size, dtype=np.float32),
+                            rng.standard_normal((size, 6), dtype=np.float32),
+                            rng.integers(0, 4, size), (rng.random(size) < 0.3).astype(np.float32))
+        want = update(ref, ref_target, ref_optim,
+                      Batch(*(torch.from_numpy(np.asarray(a)) for a in batch)), config)
+        update_target(ref, ref_target, config.tau)
+        got = fast.update(batch)
+        fast.update_target(config.tau)
+        assert got.td_loss == pytest.approx(want.td_loss, rel=1e-5)
+    assert torch.equal(net.w1[:, 3], ref.w1[:, 3])  # state 3 is never a current state
+    for a, b in zip(list(net.parameters()) + list(net_target.parameters()),
+                    list(ref.parameters()) + list(ref_target.parameters())):
+        torch.testing.assert_close(a.detach(), b.detach(), rtol=1e-5, atol=1e-6)
+    # Adam's state as torch sees it (what a checkpoint stores) is the fast path's state.
+    for a, b in zip(optim.state_dict()['state'].values(), ref_optim.state_dict()['state'].values()):
+        assert float(a['step']) == float(b['step']) == 6.0
+        torch.testing.assert_close(a['exp_avg'], b['exp_avg'], rtol=1e-4, atol=1e-7)
+    q = fast.q_values(np.ones((3, 6), np.float32), np.array([0, 2, 3]))
+    with torch.no_grad():
+        want_q = net(torch.ones(3, 6), torch.tensor([0, 2, 3])).numpy()
+    np.testing.assert_allclose(q, want_q, rtol=1e-5, atol=1e-6)

@@ -15,15 +15,17 @@ from __future__ import annotations
 import argparse
 import ast
 import inspect
+import math
 import textwrap
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
 from crm_agent.network import GatedExpertQNetwork
-from crm_agent.replay_buffer import Batch
+from crm_agent.replay_buffer import Batch, Transitions
 
 
 @dataclass
@@ -195,3 +197,151 @@ def update_target(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
                 target_param.copy_(param)
             else:
                 target_param.mul_(1.0 - tau).add_(param, alpha=tau)
+
+
+def set_blas_threads(threads: int) -> bool:
+    """Set the thread count of numpy's bundled OpenBLAS (True if it was found).
+
+    The numpy update multiplies matrices of a few hundred rows: OpenBLAS's default of one
+    thread per core makes them several times slower on a shared machine (threads spin and
+    wait on each other), so the learner uses as many BLAS threads as torch threads.
+    """
+    import ctypes
+    import glob
+    import os
+
+    libs = glob.glob(os.path.join(os.path.dirname(np.__file__) + '.libs', '*openblas*.so*'))
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in ('scipy_openblas_set_num_threads64_', 'openblas_set_num_threads64_',
+                     'openblas_set_num_threads'):
+            setter = getattr(lib, name, None)
+            if setter is not None:
+                setter(ctypes.c_int(max(1, int(threads))))
+                return True
+    return False
+
+
+class NumpyDQN:
+    """:func:`update` + clipping + Adam + :func:`update_target` in numpy, on the torch tensors.
+
+    The same arithmetic as the torch path (double-DQN target, Huber loss, global-norm clipping,
+    ``torch.optim.Adam``'s update rule, Polyak averaging), several times faster for this small
+    network because it avoids torch's per-operation overhead. The parameters of both networks
+    are moved into flat buffers shared with the modules, and Adam's moments are shared with
+    ``optimizer.state``, so checkpoints, ``agent_node`` and the torch :func:`update` (used by
+    the offline trainer) see exactly the state this class trains. CPU only.
+    """
+
+    def __init__(self, q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
+                 optimizer: torch.optim.Optimizer, config: DQNConfig) -> None:
+        from crm_agent.network import flatten_parameters, views_like
+
+        self.config = config
+        self.q_net, self.target_net, self.optimizer = q_net, target_net, optimizer
+        self.q_flat, self.q = flatten_parameters(q_net)
+        self.t_flat, self.t = flatten_parameters(target_net)
+        self.grad_flat = np.zeros_like(self.q_flat)
+        self.grad = views_like(self.grad_flat, self.q)
+        self.m_flat = np.zeros_like(self.q_flat)
+        self.v_flat = np.zeros_like(self.q_flat)
+        self._scratch = np.zeros_like(self.q_flat)
+        self.params = list(q_net.parameters())
+        self.attach_optimizer_state()
+
+    def attach_optimizer_state(self) -> None:
+        """Make ``optimizer.state`` views of the moment buffers (after init or a load)."""
+        from crm_agent.network import views_like
+
+        m = views_like(self.m_flat, self.q)
+        v = views_like(self.v_flat, self.q)
+        names = dict(zip(self.params, ('w1', 'b1', 'w2', 'b2', 'w_head', 'b_head')))
+        self._steps = []
+        for param in self.params:
+            name = names[param]
+            old = self.optimizer.state.get(param, {})
+            if 'exp_avg' in old:
+                m[name][...] = old['exp_avg'].detach().numpy().reshape(m[name].shape)
+                v[name][...] = old['exp_avg_sq'].detach().numpy().reshape(v[name].shape)
+                step = torch.as_tensor(float(old['step']), dtype=torch.float32)
+            else:
+                m[name][...] = 0.0
+                v[name][...] = 0.0
+                step = torch.tensor(0.0, dtype=torch.float32)
+            self.optimizer.state[param] = {
+                'step': step, 'exp_avg': torch.from_numpy(m[name]),
+                'exp_avg_sq': torch.from_numpy(v[name])}
+            self._steps.append(step)
+
+    def q_values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
+        from crm_agent.network import numpy_forward
+
+        return numpy_forward(self.q, obs, dfa_state)[0]
+
+    def update(self, batch: Transitions) -> UpdateInfo:
+        """One gradient step on a numpy batch, then the target update when it is due."""
+        from crm_agent.network import numpy_backward, numpy_forward
+
+        config = self.config
+        size = batch.action.shape[0]
+        rows = np.arange(size)
+        q_next_target, _ = numpy_forward(self.t, batch.next_obs, batch.next_dfa_state)
+        if config.double_dqn:
+            next_action = numpy_forward(self.q, batch.next_obs,
+                                        batch.next_dfa_state)[0].argmax(axis=1)
+        else:
+            next_action = q_next_target.argmax(axis=1)
+        next_value = q_next_target[rows, next_action]
+        target = batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
+        q, cache = numpy_forward(self.q, batch.obs, batch.dfa_state)
+        q_taken = q[rows, batch.action]
+        diff = q_taken - target
+        delta = config.huber_delta
+        abs_diff = np.abs(diff)
+        loss = np.where(abs_diff < delta, 0.5 * diff * diff, delta * (abs_diff - 0.5 * delta))
+        grad_q = np.zeros_like(q)
+        grad_q[rows, batch.action] = np.clip(diff, -delta, delta) / size
+        numpy_backward(self.q, cache, grad_q, self.grad)
+        grad = self.grad_flat
+        if config.max_grad_norm > 0:
+            norm = float(np.sqrt(np.dot(grad, grad)))
+            coef = config.max_grad_norm / (norm + 1e-6)
+            if coef < 1.0:
+                grad *= np.float32(coef)
+        self._adam(grad)
+        return UpdateInfo(float(loss.mean()), float(q_taken.mean()))
+
+    def _adam(self, grad: np.ndarray) -> None:
+        """``torch.optim.Adam`` (no weight decay, no amsgrad) on the flat buffers."""
+        group = self.optimizer.param_groups[0]
+        beta1, beta2 = group['betas']
+        eps, lr = group['eps'], group['lr']
+        step = float(self._steps[0]) + 1.0
+        for tensor in self._steps:
+            tensor.fill_(step)
+        m, v, scratch = self.m_flat, self.v_flat, self._scratch
+        m += np.float32(1.0 - beta1) * (grad - m)
+        v *= np.float32(beta2)
+        np.multiply(grad, grad, out=scratch)
+        scratch *= np.float32(1.0 - beta2)
+        v += scratch
+        step_size = lr / (1.0 - beta1 ** step)
+        bias_correction2_sqrt = math.sqrt(1.0 - beta2 ** step)
+        np.sqrt(v, out=scratch)
+        scratch /= np.float32(bias_correction2_sqrt)
+        scratch += np.float32(eps)
+        np.divide(m, scratch, out=scratch)
+        scratch *= np.float32(step_size)
+        self.q_flat -= scratch
+
+    def update_target(self, tau: float) -> None:
+        """Hard copy (tau = 1) or Polyak averaging, on the flat buffers."""
+        if tau >= 1.0:
+            self.t_flat[...] = self.q_flat
+        else:
+            self.t_flat *= np.float32(1.0 - tau)
+            np.multiply(self.q_flat, np.float32(tau), out=self._scratch)
+            self.t_flat += self._scratch

@@ -15,7 +15,8 @@ import json
 import numpy as np
 import torch
 
-from crm_agent.dqn import DQNConfig, UpdateInfo, epsilon_at, update, update_target
+from crm_agent.dqn import (DQNConfig, NumpyDQN, UpdateInfo, epsilon_at, set_blas_threads,
+                           update, update_target)
 from crm_agent.network import GatedExpertQNetwork
 from crm_agent.replay_buffer import ReplayBuffer, Transitions
 
@@ -40,6 +41,13 @@ class Learner:
         self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=config.learning_rate,
                                           fused=True)
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, self.device)
+        # On CPU the numpy implementation of the same update is several times faster (torch's
+        # per-operation overhead dominates this small network); it shares the parameters and
+        # Adam's moments with the torch objects above, so checkpoints are unchanged.
+        self.fast = (NumpyDQN(self.q_net, self.target_net, self.optimizer, config)
+                     if self.device.type == 'cpu' else None)
+        if self.fast is not None:
+            set_blas_threads(torch.get_num_threads())
         self.env_steps = 0   # real environment steps, all robots together
         self.updates = 0     # gradient steps done
         self.episodes = 0    # finished training episodes (counted by the caller)
@@ -59,6 +67,9 @@ class Learner:
 
     def q_values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
         """Q-values [B, n_actions] (no gradient)."""
+        if self.fast is not None:
+            return self.fast.q_values(np.asarray(obs, dtype=np.float32),
+                                      np.asarray(dfa_state, dtype=np.int64))
         with torch.no_grad():
             obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
             u_t = torch.as_tensor(np.asarray(dfa_state, dtype=np.int64), device=self.device)
@@ -93,12 +104,19 @@ class Learner:
 
     def train_due(self) -> list[UpdateInfo]:
         infos = []
+        fast = self.fast
         for _ in range(self.updates_due()):
-            batch = self.buffer.sample(self.config.batch_size, self.rng)
-            info = update(self.q_net, self.target_net, self.optimizer, batch, self.config)
+            if fast is not None:
+                info = fast.update(self.buffer.sample_arrays(self.config.batch_size, self.rng))
+            else:
+                batch = self.buffer.sample(self.config.batch_size, self.rng)
+                info = update(self.q_net, self.target_net, self.optimizer, batch, self.config)
             self.updates += 1
             if self.updates % self.config.target_update_every == 0:
-                update_target(self.q_net, self.target_net, self.config.tau)
+                if fast is not None:
+                    fast.update_target(self.config.tau)
+                else:
+                    update_target(self.q_net, self.target_net, self.config.tau)
             infos.append(info)
         if infos:
             self.last_update = infos[-1]
@@ -130,6 +148,8 @@ class Learner:
         self.q_net.load_state_dict(state['q_net'])
         self.target_net.load_state_dict(state['target_net'])
         self.optimizer.load_state_dict(state['optimizer'])
+        if self.fast is not None:  # the load replaced the moment tensors: share them again
+            self.fast.attach_optimizer_state()
         counters = state['counters']
         self.env_steps = int(counters['env_steps'])
         self.updates = int(counters['updates'])

@@ -26,7 +26,9 @@ DFA state; inactive experts therefore receive exactly zero gradient (tested).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -69,7 +71,7 @@ class GatedExpertQNetwork(nn.Module):
             _init_uniform(bias, fan_in)
         _init_uniform(self.w_head, hidden)
         _init_uniform(self.b_head, hidden)
-        
+
     @staticmethod
     def _expert_layer(inputs: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
                       rows: torch.Tensor, dfa_state: torch.Tensor) -> torch.Tensor:
@@ -98,3 +100,111 @@ class GatedExpertQNetwork(nn.Module):
         """Constructor arguments (stored in checkpoints)."""
         return {'obs_dim': self.obs_dim, 'n_dfa_states': self.n_dfa_states,
                 'n_actions': self.n_actions, 'hidden': self.hidden}
+
+
+# ---- numpy path: the same function on flat numpy views of the parameters ---------------------
+# A gradient step of this tiny network is dominated by per-operation overhead in torch (about
+# 40 autograd/optimizer operations of 5-20 us each); numpy does the same arithmetic with a few
+# microseconds per operation. The learner keeps the torch module as the owner of the
+# parameters (state_dict, checkpoints, agent_node) and works on numpy views of them.
+
+PARAMETER_NAMES = ('w1', 'b1', 'w2', 'b2', 'w_head', 'b_head')
+
+
+def flatten_parameters(net: GatedExpertQNetwork) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Move every parameter of ``net`` into one contiguous float32 buffer, in place.
+
+    The module's parameters become views of the buffer (the Parameter objects are kept, so an
+    optimizer built on them still works); returns the buffer and a numpy view per parameter.
+    Works on CPU only (numpy shares the memory).
+    """
+    params = [getattr(net, name) for name in PARAMETER_NAMES]
+    total = sum(p.numel() for p in params)
+    flat = torch.empty(total, dtype=torch.float32)
+    views: dict[str, np.ndarray] = {}
+    offset = 0
+    flat_np = flat.numpy()
+    for name, param in zip(PARAMETER_NAMES, params):
+        size = param.numel()
+        flat[offset:offset + size].copy_(param.detach().reshape(-1))
+        param.data = flat[offset:offset + size].view_as(param)
+        views[name] = flat_np[offset:offset + size].reshape(tuple(param.shape))
+        offset += size
+    return flat_np, views
+
+
+def views_like(flat: np.ndarray, like: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Views of ``flat`` with the layout of ``like`` (a gradient or moment buffer)."""
+    views, offset = {}, 0
+    for name in PARAMETER_NAMES:
+        size = like[name].size
+        views[name] = flat[offset:offset + size].reshape(like[name].shape)
+        offset += size
+    return views
+
+
+class ForwardCache(NamedTuple):
+    """What the backward pass needs from a numpy forward pass (rows sorted by DFA state)."""
+
+    obs: np.ndarray       # [B, obs_dim], sorted
+    order: np.ndarray     # [B] sorted position -> original row
+    segments: list        # (dfa_state, start, stop) of each state present
+    h1: np.ndarray        # [B, H] after relu, sorted
+    h2: np.ndarray        # [B, H] after relu, sorted
+
+
+def numpy_forward(w: dict[str, np.ndarray], obs: np.ndarray, dfa_state: np.ndarray
+                  ) -> tuple[np.ndarray, ForwardCache]:
+    """Q-values ``[B, A]`` exactly as :meth:`GatedExpertQNetwork.forward`, in numpy.
+
+    Rows are grouped by DFA state and each group goes through its own expert only, so the
+    work is 1/n of the torch module's (which computes every expert and keeps one).
+    """
+    order = np.argsort(dfa_state, kind='stable')
+    counts = np.bincount(dfa_state, minlength=w['b1'].shape[0])
+    x = obs[order]
+    batch, hidden = x.shape[0], w['b1'].shape[1]
+    h1 = np.empty((batch, hidden), dtype=np.float32)
+    h2 = np.empty((batch, hidden), dtype=np.float32)
+    q_sorted = np.empty((batch, w['b_head'].shape[0]), dtype=np.float32)
+    segments, start = [], 0
+    for state in np.flatnonzero(counts).tolist():
+        stop = start + int(counts[state])
+        a = np.matmul(x[start:stop], w['w1'][:, state], out=h1[start:stop])
+        a += w['b1'][state]
+        np.maximum(a, 0.0, out=a)
+        b = np.matmul(a, w['w2'][:, state], out=h2[start:stop])
+        b += w['b2'][state]
+        np.maximum(b, 0.0, out=b)
+        np.matmul(b, w['w_head'][:, state], out=q_sorted[start:stop])
+        segments.append((state, start, stop))
+        start = stop
+    q_sorted += w['b_head']
+    q = np.empty_like(q_sorted)
+    q[order] = q_sorted
+    return q, ForwardCache(x, order, segments, h1, h2)
+
+
+def numpy_backward(w: dict[str, np.ndarray], cache: ForwardCache, grad_q: np.ndarray,
+                   grad: dict[str, np.ndarray]) -> None:
+    """Write d loss / d parameters into ``grad`` for ``grad_q`` = d loss / d Q ``[B, A]``.
+
+    Only the active expert of each row gets a gradient (the others are exactly zero), as in
+    the torch module.
+    """
+    for value in grad.values():
+        value[...] = 0.0
+    g_q = grad_q[cache.order]
+    grad['b_head'][...] = g_q.sum(axis=0)
+    for state, start, stop in cache.segments:
+        g = g_q[start:stop]
+        h1, h2 = cache.h1[start:stop], cache.h2[start:stop]
+        grad['w_head'][:, state] = h2.T @ g
+        g_z2 = g @ w['w_head'][:, state].T
+        g_z2 *= h2 > 0
+        grad['w2'][:, state] = h1.T @ g_z2
+        grad['b2'][state] = g_z2.sum(axis=0)
+        g_z1 = g_z2 @ w['w2'][:, state].T
+        g_z1 *= h1 > 0
+        grad['w1'][:, state] = cache.obs[start:stop].T @ g_z1
+        grad['b1'][state] = g_z1.sum(axis=0)

@@ -102,6 +102,13 @@ class ReplayBuffer:
         return Batch(*(torch.from_numpy(self._arrays[name][index]).to(self.device)
                        for name in _FIELDS))
 
+    def sample_arrays(self, batch_size: int, rng: np.random.Generator) -> Transitions:
+        """The same draw as :meth:`sample` (same ``rng`` use), as numpy arrays."""
+        if self.size == 0:
+            raise ValueError('cannot sample from an empty replay buffer')
+        index = rng.integers(0, self.size, size=batch_size)
+        return Transitions(*(self._arrays[name][index] for name in _FIELDS))
+
     def transitions(self) -> Transitions:
         """The stored experiences, oldest first (a copy)."""
         if self.size < self.capacity:
