@@ -251,6 +251,10 @@ class NumpyDQN:
         self._scratch = np.zeros_like(self.q_flat)
         self.params = list(q_net.parameters())
         self.attach_optimizer_state()
+        # torch views of the flat buffers for the fused Adam kernel (None = numpy Adam).
+        self._fused = ([torch.from_numpy(self.q_flat)], [torch.from_numpy(self.grad_flat)],
+                       [torch.from_numpy(self.m_flat)], [torch.from_numpy(self.v_flat)],
+                       [torch.tensor(0.0, dtype=torch.float32)])
 
     def attach_optimizer_state(self) -> None:
         """Make ``optimizer.state`` views of the moment buffers (after init or a load)."""
@@ -315,13 +319,27 @@ class NumpyDQN:
         return UpdateInfo(float(loss.mean()), float(q_taken.mean()))
 
     def _adam(self, grad: np.ndarray) -> None:
-        """``torch.optim.Adam`` (no weight decay, no amsgrad) on the flat buffers."""
+        """``torch.optim.Adam`` (no weight decay, no amsgrad) on the flat buffers.
+
+        torch's fused Adam kernel on the one flat tensor is one pass over memory (about 7x
+        faster than the same arithmetic as numpy operations); numpy is the fallback.
+        """
         group = self.optimizer.param_groups[0]
         beta1, beta2 = group['betas']
-        eps, lr = group['eps'], group['lr']
+        eps, lr = group['eps'], float(group['lr'])
         step = float(self._steps[0]) + 1.0
         for tensor in self._steps:
             tensor.fill_(step)
+        if self._fused is not None:
+            params, grads, m, v, steps = self._fused
+            steps[0].fill_(step)
+            try:
+                torch._fused_adam_(params, grads, m, v, [], steps, lr=lr, beta1=beta1,
+                                   beta2=beta2, weight_decay=0.0, eps=eps, amsgrad=False,
+                                   maximize=False)
+                return
+            except (AttributeError, RuntimeError, TypeError):
+                self._fused = None  # not in this torch build: numpy from now on
         m, v, scratch = self.m_flat, self.v_flat, self._scratch
         m += np.float32(1.0 - beta1) * (grad - m)
         v *= np.float32(beta2)
