@@ -12,7 +12,6 @@ from __future__ import annotations
 import ast
 import fcntl
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -109,7 +108,10 @@ def test_trained_policy_drives_a_third_party_robot_to_the_goal(ros_graph, tmp_pa
     assert agent.popen.returncode == 0, log
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['mode'] == 'eval' and summary['greedy_success_rate'] == 1.0, summary
-    # The robot stands on the green cell (column 8, row 3 = x 8, y 0) and has stopped.
+    # The robot stands on the green cell (column 8, row 3 = x 8, y 0): the 1 m square around
+    # that point, not a disc: the agent stops it just after it enters, which may be near a
+    # corner of the cell.
     last = odoms[-1]
-    assert math.hypot(last.pose.pose.position.x - 8, last.pose.pose.position.y - 0) <= 0.5
+    x, y = last.pose.pose.position.x, last.pose.pose.position.y
+    assert abs(x - 8) <= 0.5 and abs(y - 0) <= 0.5, (x, y)
     assert robot.alive()
