@@ -122,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                 lines.append(f'| ROS lockstep | {"on" if crm else "off"} | 1 | 1 update / step '
                              f'| {r["steps_per_s"]:.0f} |')
         for robots, cfg, label in ((1, config, '1 update / step'),
+                                   (8, config, '1 update / step (the learning default)'),
                                    (args.robots, fast,
                                     f'1 update / {fast.train_every} steps')):
             r = headless_rate(args.headless_steps, robots, True, cfg)

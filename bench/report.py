@@ -30,6 +30,7 @@ def run_summary(record: dict) -> dict:
         'solved_episode': evals[solved_at]['episode'] if solved_at is not None else None,
         'solved_env_steps': evals[solved_at]['env_steps'] if solved_at is not None else None,
         'first_solved_episode': first['episode'] if first else None,
+        'first_solved_env_steps': first['env_steps'] if first else None,
         'best_success': best['success_rate'] if best else 0.0,
         'best_episode': best['episode'] if best else None,
         'final_success': last['success_rate'] if last else 0.0,
@@ -123,23 +124,34 @@ def results_markdown(records: list[dict], optima: dict[str, dict], maps: list[st
                      f'{o["lower_bound"]} | {"yes" if o["exact"] else "no"} | '
                      f'{o["resolution"]} |')
     lines += ['', '### Issue 7 targets', '',
-              '| map | solved within target episodes (ours + CRM) | fixed-start length <= 1.25 '
-              'x optimum | CRM env steps <= 1/2 no-CRM | ours episodes <= 1/3 SB3 |',
-              '|---|---|---|---|---|']
+              'Two readings of "solved", as issue 7 allows: **strict** = >= 95 % at an '
+              'evaluation and at every later one of the run; **best checkpoint** = an '
+              'evaluation >= 95 % (the trainer keeps the best evaluation\'s checkpoint as '
+              '`best.pt`). Ratios: means over seeds, unsolved runs counted at their budget.',
+              '',
+              '| map | solved within target episodes (ours + CRM): strict | best checkpoint | '
+              'fixed-start length <= 1.25 x optimum | CRM env steps <= 1/2 no-CRM: strict | '
+              'best checkpoint | ours episodes <= 1/3 SB3: strict | best checkpoint |',
+              '|---|---|---|---|---|---|---|---|']
     for name in maps:
-        lines.append(f'| {name} | {_target_solved(summaries, name, targets[name])} | '
-                     f'{_target_length(summaries, name, optima[name]["steps"])} | '
-                     f'{_target_ratio(summaries, name, "crm", "nocrm", "solved_env_steps", "budget_env_steps", 0.5)} | '  # noqa: E501
-                     f'{_target_ratio(summaries, name, "crm", "sb3", "solved_episode", "budget_episodes", 1 / 3)} |')  # noqa: E501
+        lines.append(
+            f'| {name} | {_target_solved(summaries, name, targets[name])} | '
+            f'{_target_solved(summaries, name, targets[name], "first_solved_episode")} | '
+            f'{_target_length(summaries, name, optima[name]["steps"])} | '
+            f'{_target_ratio(summaries, name, "crm", "nocrm", "solved_env_steps", "budget_env_steps", 0.5)} | '  # noqa: E501
+            f'{_target_ratio(summaries, name, "crm", "nocrm", "first_solved_env_steps", "budget_env_steps", 0.5)} | '  # noqa: E501
+            f'{_target_ratio(summaries, name, "crm", "sb3", "solved_episode", "budget_episodes", 1 / 3)} | '  # noqa: E501
+            f'{_target_ratio(summaries, name, "crm", "sb3", "first_solved_episode", "budget_episodes", 1 / 3)} |')  # noqa: E501
     lines.append('')
     return '\n'.join(lines)
 
 
-def _target_solved(summaries: dict, name: str, target: int) -> str:
+def _target_solved(summaries: dict, name: str, target: int, key: str = 'solved_episode'
+                   ) -> str:
     ss = summaries.get((name, 'crm'))
     if not ss:
         return 'not run'
-    ok = [s['solved_episode'] is not None and s['solved_episode'] <= target for s in ss]
+    ok = [s[key] is not None and s[key] <= target for s in ss]
     return f'{"met" if all(ok) else "NOT met"} ({sum(ok)}/{len(ss)} seeds <= {target})'
 
 

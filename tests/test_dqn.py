@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from crm_agent.dqn import (DQNConfig, add_config_arguments, config_from_args, epsilon_at,
-                           field_help, td_target, update, update_target)
+                           field_help, learning_rate_at, td_target, update, update_target)
 from crm_agent.learner import Learner
 from crm_agent.network import GatedExpertQNetwork
 from crm_agent.replay_buffer import Batch, Transitions
@@ -209,3 +209,20 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state():
     with torch.no_grad():
         want_q = net(torch.ones(3, 6), torch.tensor([0, 2, 3])).numpy()
     np.testing.assert_allclose(q, want_q, rtol=1e-5, atol=1e-6)
+
+
+def test_learning_rate_decays_linearly_on_the_env_step_schedule():
+    config = DQNConfig(learning_rate=1e-3, learning_rate_end=1e-4, learning_rate_decay_steps=100,
+                       learning_starts=0, batch_size=4)
+    assert learning_rate_at(config, 0) == pytest.approx(1e-3)
+    assert learning_rate_at(config, 50) == pytest.approx(5.5e-4)
+    assert learning_rate_at(config, 10_000) == pytest.approx(1e-4)
+    assert learning_rate_at(DQNConfig(learning_rate_decay_steps=0), 10_000) == 1e-3
+    learner = Learner(3, 1, config)
+    ones = Transitions(np.ones((2, 3), np.float32), np.zeros(2, np.int64), np.zeros(2, np.int64),
+                       np.ones(2, np.float32), np.ones((2, 3), np.float32), np.zeros(2, np.int64),
+                       np.zeros(2, np.float32))
+    learner.observe(ones, env_steps=50)
+    assert learner.optimizer.param_groups[0]['lr'] == pytest.approx(5.5e-4)
+    with pytest.raises(ValueError, match='learning_rate_end'):
+        DQNConfig(learning_rate_end=0.0).validate()

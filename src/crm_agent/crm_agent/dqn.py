@@ -37,7 +37,11 @@ class DQNConfig:
     gamma: float = 0.99
     """discount factor; keep it equal to the task's shaping gamma (potential shaping needs it)"""
     learning_rate: float = 1e-3
-    """Adam step size"""
+    """Adam step size (at the start of the decay)"""
+    learning_rate_end: float = 1e-4
+    """Adam step size after the linear decay (equal to learning_rate = no decay)"""
+    learning_rate_decay_steps: int = 20_000
+    """environment steps (all robots together) of the linear learning-rate decay (0 = none)"""
     batch_size: int = 128
     """experiences per gradient step"""
     buffer_size: int = 200_000
@@ -69,7 +73,10 @@ class DQNConfig:
         """Raise ValueError naming the first bad hyperparameter."""
         checks = [
             ('hidden', self.hidden >= 1), ('gamma', 0.0 <= self.gamma <= 1.0),
-            ('learning_rate', self.learning_rate > 0), ('batch_size', self.batch_size >= 1),
+            ('learning_rate', self.learning_rate > 0),
+            ('learning_rate_end', self.learning_rate_end > 0),
+            ('learning_rate_decay_steps', self.learning_rate_decay_steps >= 0),
+            ('batch_size', self.batch_size >= 1),
             ('buffer_size', self.buffer_size >= 1), ('learning_starts', self.learning_starts >= 0),
             ('train_every', self.train_every >= 1), ('gradient_steps', self.gradient_steps >= 0),
             ('target_update_every', self.target_update_every >= 1),
@@ -151,6 +158,14 @@ def epsilon_at(config: DQNConfig, env_steps: int) -> float:
         return config.epsilon_end
     fraction = min(env_steps / config.epsilon_decay_steps, 1.0)
     return config.epsilon_start + fraction * (config.epsilon_end - config.epsilon_start)
+
+
+def learning_rate_at(config: DQNConfig, env_steps: int) -> float:
+    """Linear decay from ``learning_rate`` to ``learning_rate_end`` over the decay steps."""
+    if config.learning_rate_decay_steps == 0:
+        return config.learning_rate
+    fraction = min(env_steps / config.learning_rate_decay_steps, 1.0)
+    return config.learning_rate + fraction * (config.learning_rate_end - config.learning_rate)
 
 
 class UpdateInfo(NamedTuple):

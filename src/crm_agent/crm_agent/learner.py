@@ -15,8 +15,8 @@ import json
 import numpy as np
 import torch
 
-from crm_agent.dqn import (DQNConfig, NumpyDQN, UpdateInfo, epsilon_at, set_blas_threads,
-                           update, update_target)
+from crm_agent.dqn import (DQNConfig, NumpyDQN, UpdateInfo, epsilon_at, learning_rate_at,
+                           set_blas_threads, update, update_target)
 from crm_agent.network import GatedExpertQNetwork
 from crm_agent.replay_buffer import ReplayBuffer, Transitions
 
@@ -105,7 +105,11 @@ class Learner:
     def train_due(self) -> list[UpdateInfo]:
         infos = []
         fast = self.fast
-        for _ in range(self.updates_due()):
+        due = self.updates_due()
+        if due and self.config.learning_rate_decay_steps:
+            for group in self.optimizer.param_groups:
+                group['lr'] = learning_rate_at(self.config, self.env_steps)
+        for _ in range(due):
             if fast is not None:
                 info = fast.update(self.buffer.sample_arrays(self.config.batch_size, self.rng))
             else:
