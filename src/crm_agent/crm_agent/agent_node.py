@@ -315,6 +315,7 @@ class AgentNode(Node):
             if not self.p['lockstep'] and name not in self.latest_dfa_state:
                 missing.append(f'topic {_topic(name, "dfa/state")}')
         return missing
+
     def _build(self) -> None:
         description = self.description
         n_states = int(description['n_states'])
