@@ -37,6 +37,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help='only these topics (recorded names)')
     parser.add_argument('--start-offset', type=float, default=0.0, metavar='S',
                         help='skip the first S seconds of the bag')
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='play only S seconds of bag time from the start offset '
+                        "(ros2 bag play's --playback-duration; default: to the end)")
     parser.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0, metavar='HZ',
                         help='publish /clock from bag time at HZ (default 40 when given)')
     parser.add_argument('--remap', nargs='+', default=[], metavar='OLD:=NEW',
@@ -51,6 +54,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         parser.error(f'--rate must be > 0, got {args.rate}')
     if args.start_offset < 0:
         parser.error('--start-offset must be >= 0')
+    if args.duration is not None and not args.duration >= 0:
+        parser.error(f'--duration must be >= 0, got {args.duration}')
     try:
         args.remap = dict(r.split(':=', 1) for r in args.remap)
     except ValueError:
@@ -130,6 +135,8 @@ class Player(Node):
         """Publish the bag once; returns the number of messages published."""
         meta = self.bag.metadata
         start_ns = meta.starting_time_ns + int(self.args.start_offset * 1e9)
+        end_ns = meta.end_time_ns if self.args.duration is None else \
+            min(meta.end_time_ns, start_ns + int(self.args.duration * 1e9))
         state, timed = playback_order(self.bag.messages(self.publishers_by_topic),
                                       self.latched if first else set(), start_ns)
         count = 0
@@ -137,10 +144,12 @@ class Player(Node):
             self.publishers_by_topic[message.topic].publish(message.data)
             count += 1
         clock = PlaybackClock(start_ns, time.monotonic(), self.args.rate)
-        progress = Progress(max(0.0, (meta.end_time_ns - start_ns) / 1e9))
+        progress = Progress(max(0.0, (end_ns - start_ns) / 1e9))
         clock_period = 1.0 / self.args.clock if self.clock_publisher else None
         next_clock = time.monotonic()
         for message in timed:
+            if message.log_time > end_ns:
+                break
             due = clock.wall_time(message.log_time)
             while True:
                 if not self.context.ok():
@@ -156,7 +165,7 @@ class Player(Node):
             self.publishers_by_topic[message.topic].publish(message.data)
             count += 1
             progress.show((message.log_time - start_ns) / 1e9, count)
-        progress.show(max(0.0, (meta.end_time_ns - start_ns) / 1e9), count, force=True)
+        progress.show(max(0.0, (end_ns - start_ns) / 1e9), count, force=True)
         return count
 
     def play(self) -> int:
