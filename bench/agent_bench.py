@@ -95,6 +95,7 @@ def episodes_to_solved(seeds: int, episodes: int, config, robots: int) -> list[d
 
 def main(argv: list[str] | None = None) -> int:
     from crm_agent.dqn import DQNConfig
+    from crm_agent.headless_trainer import headless_defaults
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='small numbers (smoke use)')
@@ -122,7 +123,9 @@ def main(argv: list[str] | None = None) -> int:
                 lines.append(f'| ROS lockstep | {"on" if crm else "off"} | 1 | 1 update / step '
                              f'| {r["steps_per_s"]:.0f} |')
         for robots, cfg, label in ((1, config, '1 update / step'),
-                                   (8, config, '1 update / step (the learning default)'),
+                                   (8, config, '1 update / step'),
+                                   (8, headless_defaults(),
+                                    '2 updates / step (the headless default)'),
                                    (args.robots, fast,
                                     f'1 update / {fast.train_every} steps')):
             r = headless_rate(args.headless_steps, robots, True, cfg)

@@ -35,9 +35,16 @@ from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.run_log import RunLog
 from crm_agent.twist import Action
 
-#: Defaults of the fast path, chosen by measurement (docs/crm_agent.md): several robots with
-#: exploring starts, several gradient steps per batch of robot steps.
-HEADLESS_DEFAULTS = DQNConfig()
+#: Defaults of the fast path, chosen by measurement (docs/crm_agent.md): DQNConfig's defaults
+#: with 2 gradient steps per environment step (the target counts episodes, and more updates
+#: per episode learned map1_easy and map2_hard faster and steadier than 1). agent_node keeps
+#: DQNConfig's 1 update per step; pass gradient_steps:=2 for the same configuration there.
+HEADLESS_DEFAULTS = DQNConfig(gradient_steps=2)
+
+
+def headless_defaults() -> DQNConfig:
+    """A fresh copy of :data:`HEADLESS_DEFAULTS`."""
+    return DQNConfig.from_dict(HEADLESS_DEFAULTS.to_dict())
 
 
 @dataclass
@@ -332,7 +339,7 @@ class HeadlessTrainer:
 
 def train(options: TrainerOptions, config: DQNConfig | None = None) -> TrainResult:
     """Run one headless training (importable; the CLI is a thin wrapper)."""
-    config = config or DQNConfig()
+    config = config or headless_defaults()
     config.validate()
     return HeadlessTrainer(options, config).run()
 
