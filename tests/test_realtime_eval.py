@@ -272,8 +272,15 @@ def test_out_of_order_and_duplicated_stamps_never_override_newer_odometry(ros_gr
 
 
 def test_colour_events_between_control_steps_are_all_seen(ros_graph, tmp_path):
+    """Here the robot publishes its odometry **best-effort**, as many robot drivers do (the
+    other tests: reliable). A reliable subscription would never match it; the agent's
+    real-time subscription is best-effort, which matches both."""
     g = ros_graph
-    agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT})
+    agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT},
+                               odom_qos=BEST_EFFORT_QOS)
+    # (the node name of a discovered endpoint can lag behind the endpoint itself)
+    g.spin_until(lambda: agent_odom_reliability(g) is not None, what="agent_node's odom QoS")
+    assert agent_odom_reliability(g) == ReliabilityPolicy.BEST_EFFORT
     robot.v = 0.2
     robot.spin_until(lambda: any(forward_from(0.2)(m) for _, m in robot.commands),
                      timeout=30, what='FORWARD in DFA state 0')
@@ -337,20 +344,43 @@ def test_a_new_run_restarts_the_task_on_a_robot_that_cannot_reset(ros_graph, tmp
     assert robot.states[-1] == 0, 'the monitor was not reset for the new episode'
 
 
-def test_a_best_effort_odometry_publisher_drives_the_agent(ros_graph, tmp_path):
-    """Robot drivers often publish odometry best-effort; a reliable subscription would never
-    match them. In real-time mode the agent subscribes best-effort (which also matches the
-    reliable publishers of the other tests)."""
+def test_a_robot_with_a_reset_service_is_reset_for_every_episode(ros_graph, tmp_path):
+    """``sim_node`` in real-time mode stands in for a robot that offers ``reset``: the agent
+    resets the monitor and the robot before each episode and drives every episode to its
+    step limit, then exits."""
     g = ros_graph
-    agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT},
-                               odom_qos=BEST_EFFORT_QOS)
-    assert agent_odom_reliability(g) == ReliabilityPolicy.BEST_EFFORT
-    robot.v = 0.2
-    robot.spin_until(lambda: any(forward_from(0.2)(m) for _, m in robot.commands),
-                     timeout=30, what='the agent driving from best-effort odometry')
-    robot.colour_pub.publish(String(data='blue'))
-    sent_at = time.monotonic()
-    robot.spin_until(lambda: any(m.angular.z == pytest.approx(TURN_RATE)
-                                 for _, m in robot.commands_since(sent_at)),
-                     what='LEFT after the blue event (DFA state 1)')
-    assert agent.alive()
+    checkpoint = scripted_checkpoint(tmp_path / 'scripted.pt',
+                                     {0: Action.FORWARD, 1: Action.LEFT})
+    g.start_node('sim_node', 'sapientino_sim', 'sim_node', ros_args(params={
+        'map': 'map2_easy', 'mode': 'realtime', 'rate': 20.0}))
+    odoms = g.collect(Odometry, 'odom', STEP_QOS)
+    commands = g.collect(Twist, 'cmd_vel', STEP_QOS)
+    g.spin_until(lambda: odoms, timeout=STARTUP_TIMEOUT, what='the simulator up')
+    agent = g.start_node('agent_node', 'crm_agent', 'agent_node', ros_args(params={
+        'mode': 'eval', 'lockstep': False, 'checkpoint': str(checkpoint),
+        'control_period': CONTROL_PERIOD, 'odom_timeout': 0.5, 'episodes': 2,
+        'max_episode_steps': 8, 'run_dir': str(tmp_path / 'run')}))
+    # The agent starts driving only once the monitor is up: see all its commands.
+    g.spin_until(lambda: g.node.count_publishers('cmd_vel') >= 1, timeout=STARTUP_TIMEOUT,
+                 what="agent_node's cmd_vel publisher")
+    g.start_node('monitor_node', 'automaton_monitor', 'monitor_node', ros_args(params={
+        'task': 'blue,green', 'mode': 'realtime'}))
+    g.spin_until(lambda: not agent.alive(), timeout=STARTUP_TIMEOUT,
+                 what='agent_node to drive its two episodes')
+    assert agent.popen.returncode == 0, agent.log_path.read_text(errors='replace')
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['greedy_episodes'] == 2 and summary['mean_greedy_steps'] == 8, summary
+    driving = [not is_zero(m) for m in commands]
+    assert sum(driving) == 16   # 8 driving commands per episode
+    # Each episode's first command is FORWARD from rest (v = 0): the robot was held still
+    # (zero Twists) while the reset was under way.
+    firsts = [m for m, d, before in zip(commands, driving, [False] + driving) if d and not before]
+    assert [round(m.linear.x, 6) for m in firsts] == [0.1, 0.1]
+
+    # The start pose (column 2, row 2 = x 2, y 1): the robot left it in each episode and was
+    # put back by the agent's reset in between.
+    def at_start(m) -> bool:
+        return math.hypot(m.pose.pose.position.x - 2, m.pose.pose.position.y - 1) < 1e-9
+    returns = sum(1 for a, b in zip(odoms, odoms[1:]) if not at_start(a) and at_start(b))
+    assert returns == 1, 'the robot was not reset between the two episodes'
+    assert not at_start(odoms[-1])
