@@ -34,6 +34,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ('recorder_node', 'sim_node', 'monitor_node', 'agent_node')
 TARGET = 0.10
+STEP_TOPICS = ('/odom', '/colour', '/dfa/step')
 
 
 def node_cpu_seconds(run_dir: Path) -> dict[str, float]:
@@ -98,6 +99,12 @@ def run_once(work: Path, label: str, record: bool, args: argparse.Namespace) -> 
             raise SystemExit(f'record_overhead: {label}: no finalised bag in {work / "bags"}')
         info = yaml.safe_load(bags[0].read_text())['rosbag2_bagfile_information']
         result['bag_messages'] = info['message_count']
+        counts = {t['topic_metadata']['name']: t['message_count']
+                  for t in info['topics_with_message_count']}
+        # Lockstep: one odom, colour and dfa/step record per step (resets included), so equal
+        # counts mean the recorder lost none of them.
+        result['bag_steps'] = {t: counts.get(t, 0) for t in STEP_TOPICS}
+        result['complete'] = len(set(result['bag_steps'].values())) == 1
         result['bag_bytes'] = sum(p.stat().st_size for p in bags[0].parent.glob('*.mcap'))
     print(f'  {label:<10} {result["steps_per_s"]:7.1f} steps/s  {result["env_steps"]} steps  '
           f'cpu {result["cpu_s"]}', flush=True)
@@ -151,12 +158,17 @@ def main(argv: list[str] | None = None) -> int:
               f'{sorted(work_done)}', file=sys.stderr)
     result = summarise(runs)
 
-    print('\n| run | recorder | env steps | agent wall (s) | steps/s | recorder CPU (s) |')
-    print('|---|---|---|---|---|---|')
+    print('\n| run | recorder | env steps | agent wall (s) | steps/s | recorder CPU (s) | '
+          'bag messages (odom = colour = dfa/step) |')
+    print('|---|---|---|---|---|---|---|')
     for r in runs:
+        bag = ''
+        if r['record']:
+            bag = f'{r["bag_messages"]} ({"yes" if r["complete"] else "NO"}: ' \
+                  f'{"/".join(str(n) for n in r["bag_steps"].values())})'
         print(f'| {r["label"]} | {"on" if r["record"] else "off"} | {r["env_steps"]} | '
               f'{r["agent_wall_s"]} | {r["steps_per_s"]} | '
-              f'{r["cpu_s"].get("recorder_node", "")} |')
+              f'{r["cpu_s"].get("recorder_node", "")} | {bag} |')
     print(f'\noverhead {result["overhead"]:.1%} (mean steps/s '
           f'{statistics.mean(result["recorded_steps_per_s"]):.1f} recorded vs '
           f'{statistics.mean(result["not_recorded_steps_per_s"]):.1f} not); median over pairs '

@@ -65,7 +65,7 @@ def take_pending(subscription) -> list[tuple[bytes, dict]]:
     taken = []
     with subscription.handle:
         while True:
-            message = subscription.handle.take_message(subscription.msg_type, True)
+            message = subscription.handle.take_message(subscription.msg_type, subscription.raw)
             if message is None:
                 return taken
             taken.append(message)
