@@ -36,6 +36,8 @@ def run_summary(record: dict) -> dict:
         'final_success': last['success_rate'] if last else 0.0,
         'final_fixed_length': (last['fixed_start_length']
                                if last and last['fixed_start_success'] else None),
+        'best_fixed_length': (best['fixed_start_length']
+                              if best and best['fixed_start_success'] else None),
         'episodes': record['episodes'],
         'env_steps': record['env_steps'],
         'wall_s': record.get('bench_wall_s', record.get('wall_s', 0.0)),
@@ -130,14 +132,16 @@ def results_markdown(records: list[dict], optima: dict[str, dict], maps: list[st
               '`best.pt`). Ratios: means over seeds, unsolved runs counted at their budget.',
               '',
               '| map | solved within target episodes (ours + CRM): strict | best checkpoint | '
-              'fixed-start length <= 1.25 x optimum | CRM env steps <= 1/2 no-CRM: strict | '
-              'best checkpoint | ours episodes <= 1/3 SB3: strict | best checkpoint |',
-              '|---|---|---|---|---|---|---|---|']
+              'fixed-start length <= 1.25 x optimum: final | best checkpoint | '
+              'CRM env steps <= 1/2 no-CRM: strict | best checkpoint | '
+              'ours episodes <= 1/3 SB3: strict | best checkpoint |',
+              '|---|---|---|---|---|---|---|---|---|']
     for name in maps:
         lines.append(
             f'| {name} | {_target_solved(summaries, name, targets[name])} | '
             f'{_target_solved(summaries, name, targets[name], "first_solved_episode")} | '
             f'{_target_length(summaries, name, optima[name]["steps"])} | '
+            f'{_target_length(summaries, name, optima[name]["steps"], "best_fixed_length")} | '
             f'{_target_ratio(summaries, name, "crm", "nocrm", "solved_env_steps", "budget_env_steps", 0.5)} | '  # noqa: E501
             f'{_target_ratio(summaries, name, "crm", "nocrm", "first_solved_env_steps", "budget_env_steps", 0.5)} | '  # noqa: E501
             f'{_target_ratio(summaries, name, "crm", "sb3", "solved_episode", "budget_episodes", 1 / 3)} | '  # noqa: E501
@@ -155,11 +159,12 @@ def _target_solved(summaries: dict, name: str, target: int, key: str = 'solved_e
     return f'{"met" if all(ok) else "NOT met"} ({sum(ok)}/{len(ss)} seeds <= {target})'
 
 
-def _target_length(summaries: dict, name: str, optimum: int | None) -> str:
+def _target_length(summaries: dict, name: str, optimum: int | None,
+                   key: str = 'final_fixed_length') -> str:
     ss = summaries.get((name, 'crm'))
     if not ss or not optimum:
         return 'not run'
-    lengths = [s['final_fixed_length'] for s in ss]
+    lengths = [s[key] for s in ss]
     if any(x is None for x in lengths):
         return f'NOT met ({sum(x is None for x in lengths)}/{len(ss)} fail from the fixed start)'
     ratio = statistics.fmean(lengths) / optimum
