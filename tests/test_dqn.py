@@ -169,8 +169,10 @@ def test_bad_hyperparameters_are_named():
         DQNConfig.from_dict({'lr': 0.1})
 
 
-def test_numpy_update_matches_the_torch_update_and_shares_the_state():
-    """The learner's fast numpy path is the torch update, clipping, Adam and Polyak step."""
+@pytest.mark.parametrize('fused_adam', [True, False])
+def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam):
+    """The learner's fast numpy path is the torch update, clipping, Adam and Polyak step
+    (Adam as torch's fused kernel on the flat buffers, or the numpy fallback)."""
     import copy
 
     from crm_agent.dqn import NumpyDQN
@@ -184,6 +186,8 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state():
     ref_optim = torch.optim.Adam(ref.parameters(), lr=config.learning_rate)
     optim = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
     fast = NumpyDQN(net, net_target, optim, config)
+    if not fused_adam:
+        fast._fused = None
     for _ in range(6):
         size = 40
         batch = Transitions(rng.standard_normal((size, 6), dtype=np.float32),
