@@ -206,7 +206,8 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam):
                     list(ref.parameters()) + list(ref_target.parameters())):
         torch.testing.assert_close(a.detach(), b.detach(), rtol=1e-5, atol=1e-6)
     # Adam's state as torch sees it (what a checkpoint stores) is the fast path's state.
-    for a, b in zip(optim.state_dict()['state'].values(), ref_optim.state_dict()['state'].values()):
+    ours, theirs = optim.state_dict()['state'], ref_optim.state_dict()['state']
+    for a, b in zip(ours.values(), theirs.values()):
         assert float(a['step']) == float(b['step']) == 6.0
         torch.testing.assert_close(a['exp_avg'], b['exp_avg'], rtol=1e-4, atol=1e-7)
     q = fast.q_values(np.ones((3, 6), np.float32), np.array([0, 2, 3]))
