@@ -728,6 +728,12 @@ def main(args: list[str] | None = None) -> None:
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
+    except RuntimeError:
+        # On SIGINT rclpy's signal handler shuts the context down; a take already under way
+        # then fails with a RuntimeError instead of ExternalShutdownException.
+        if rclpy.ok():
+            raise
+        interrupted = True
     finally:
         if node is not None:
             if node.agent is not None:

@@ -226,6 +226,12 @@ def main(args=None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # On SIGINT rclpy's signal handler shuts the context down; a take already under way
+        # then fails with a RuntimeError instead of ExternalShutdownException.
+        if rclpy.ok():
+            raise
+        pass
     except (BagError, ValueError) as exc:
         print(f'recorder_node: error: {exc}', flush=True)
         raise SystemExit(1)

@@ -202,6 +202,12 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # On SIGINT rclpy's signal handler shuts the context down; a take already under way
+        # then fails with a RuntimeError instead of ExternalShutdownException.
+        if rclpy.ok():
+            raise
+        pass
     finally:
         if player is not None:
             player.destroy_node()

@@ -246,6 +246,12 @@ def main(args: list[str] | None = None) -> None:
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # On SIGINT rclpy's signal handler shuts the context down; a take already under way
+        # then fails with a RuntimeError instead of ExternalShutdownException.
+        if rclpy.ok():
+            raise
+        pass
     finally:
         if node is not None:
             node.destroy_node()
