@@ -19,9 +19,10 @@ import torch
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.crm import tables_from_task
 from crm_agent.evaluation import evaluate
+from crm_agent.features import yaw_from_quaternion
 from crm_agent.offline_trainer import (OfflineError, RecordedEpisode, RecordedStep,
                                        action_from_twist, build_dataset, episode_transitions,
-                                       main, read_bag, relabel_episode, yaw_from_quaternion)
+                                       main, read_bag, relabel_episode)
 from crm_agent.twist import Action, TwistCommand, action_to_twist
 
 torch.set_num_threads(1)

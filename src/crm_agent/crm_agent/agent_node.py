@@ -28,7 +28,7 @@ import torch
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from crm_agent.crm import decision_states, parse_dfa_step
 from crm_agent.dqn import DQNConfig, field_help
-from crm_agent.features import OBS_DIM, Extent, odometry_features
+from crm_agent.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
 from crm_agent.learner import Learner
 from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.lockstep import (TRANSITION_FIELDS, Act, EpisodeOver, LockstepAgent, Odometry,
@@ -67,11 +67,6 @@ class ConfigError(ValueError):
 
 def _topic(ns: str, name: str) -> str:
     return f'{ns.strip("/")}/{name}' if ns.strip('/') else name
-
-
-def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """Yaw (rad) of a quaternion (ZYX convention)."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 class AgentNode(Node):

@@ -22,6 +22,7 @@ Feature vector (float32, 6 entries, every entry in [-1, 1] for a robot inside th
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -90,3 +91,8 @@ def map_state_features(x: np.ndarray, y: np.ndarray, theta_deg: np.ndarray, v: n
     """
     y_ros = (extent.height - 1) - np.asarray(y, dtype=np.float64)
     return odometry_features_batch(x, y_ros, np.radians(theta_deg), v, extent)
+
+
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """Heading (rad, in (-pi, pi]) of a pose quaternion (rotation about z of REP-103)."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from collections import Counter
@@ -50,7 +49,7 @@ from crm_agent.crm import (CounterfactualTables, DfaStepRecord, concat_transitio
                            crm_from_tables, parse_dfa_step, tables_from_task)
 from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args, update, update_target
 from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
-from crm_agent.features import OBS_DIM, Extent, odometry_features_batch
+from crm_agent.features import OBS_DIM, Extent, odometry_features_batch, yaw_from_quaternion
 from crm_agent.learner import Learner
 from crm_agent.replay_buffer import Transitions
 from crm_agent.twist import Action, TwistCommand, action_to_twist
@@ -119,11 +118,6 @@ class RobotRecording:
     map_text: str | None                      # the map in the ASCII format (map + markers)
     episodes: list[RecordedEpisode]
     problems: Counter = field(default_factory=Counter)
-
-
-def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """Heading (rad, in (-pi, pi]) of a pose quaternion (rotation about z of REP-103)."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _odometry_sample(msg) -> OdometrySample:
