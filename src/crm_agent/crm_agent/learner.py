@@ -103,13 +103,18 @@ class Learner:
         return max(rounds * config.gradient_steps - self.updates, 0)
 
     def train_due(self) -> list[UpdateInfo]:
-        infos = []
-        fast = self.fast
+        """The gradient steps the schedule asks for now, at the scheduled learning rate."""
         due = self.updates_due()
         if due and self.config.learning_rate_decay_steps:
             for group in self.optimizer.param_groups:
                 group['lr'] = learning_rate_at(self.config, self.env_steps)
-        for _ in range(due):
+        return self.train(due)
+
+    def train(self, n_updates: int) -> list[UpdateInfo]:
+        """``n_updates`` gradient steps now (target updates on their schedule); also offline."""
+        infos = []
+        fast = self.fast
+        for _ in range(n_updates):
             if fast is not None:
                 info = fast.update(self.buffer.sample_arrays(self.config.batch_size, self.rng))
             else:

@@ -47,7 +47,7 @@ import torch
 from crm_agent.checkpoint import save_checkpoint
 from crm_agent.crm import (CounterfactualTables, DfaStepRecord, concat_transitions,
                            crm_from_tables, parse_dfa_step, tables_from_task)
-from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args, update, update_target
+from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
 from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
 from crm_agent.features import OBS_DIM, Extent, odometry_features_batch, yaw_from_quaternion
 from crm_agent.learner import Learner
@@ -661,11 +661,7 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
 
     last_info = None
     for _ in range(options.updates):
-        batch = learner.buffer.sample(config.batch_size, learner.rng)
-        last_info = update(learner.q_net, learner.target_net, learner.optimizer, batch, config)
-        learner.updates += 1
-        if learner.updates % config.target_update_every == 0:
-            update_target(learner.q_net, learner.target_net, config.tau)
+        last_info = learner.train(1)[-1]
         if (grid is not None and options.eval_every and learner.updates % options.eval_every == 0
                 and learner.updates < options.updates):
             row = run_evaluation()
