@@ -55,6 +55,10 @@ class RosHarness:
             if time.monotonic() > deadline:
                 logs = '\n'.join(f'--- {p.name}:\n{tail(p.log_path)}' for p in self.group.processes)
                 raise AssertionError(f'timed out after {timeout:.0f} s waiting for {what}\n{logs}')
+            # A child may have ended between the condition and here (the condition may be that
+            # it ended): look at the condition again before calling that a failure.
+            if self.group.dead() and condition():
+                return
             self.check_alive()
             self.executor.spin_once(timeout_sec=0.05)
 

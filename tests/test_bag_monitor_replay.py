@@ -86,6 +86,11 @@ def drive_lockstep(ros_graph, episodes: list[list[Action]]) -> list:
     return [list(r.data) for r in records]
 
 
+def colour_matches(monitor) -> int:
+    """How many colour publishers ``monitor_node`` has said it matched (its log)."""
+    return monitor.log_path.read_text(errors='replace').count('colour: publisher matched')
+
+
 def recorded_episodes(bag: BagReader) -> list[tuple[int, list[list[float]], int, int]]:
     """Per recorded episode: (number, its dfa/step data, first and last robot-message log time).
 
@@ -136,8 +141,14 @@ def replay_into_fresh_monitor(ros_graph, bag_path: Path, task: str) -> None:
         n_records, n_odom = len(records), len(replayed_odom)
         player = g.start_node(f'replay_{index}', 'sapientino_bag', 'replay', [
             str(bag_path), '--topics', *ROBOT_TOPICS, '--wait-for-subscribers', '1',
-            '--start-offset', f'{(begin - bag_start) / 1e9:.9f}',
+            '--start-paused', '--start-offset', f'{(begin - bag_start) / 1e9:.9f}',
             '--duration', f'{(end - begin) / 1e9:.9f}'])
+        # Both sides of the match before the first message: the player waits until it sees the
+        # monitor (--wait-for-subscribers); the monitor says when it sees the player.
+        g.spin_until(lambda: colour_matches(monitor) > index, 30,
+                     f'the monitor to match replay {index}')
+        resume = g.node.create_client(Trigger, '/replay/resume')
+        assert not g.call(resume, Trigger.Request()).success    # now playing
         g.spin_until(lambda: player.popen.poll() is not None, 40, f'replay of episode {number}')
         assert player.popen.returncode == 0
         finished(g, player)

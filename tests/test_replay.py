@@ -7,6 +7,7 @@ import sys
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
 
 from sapientino_bag.bag_reader import BagReader
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
@@ -55,7 +56,15 @@ def replay_and_record(ros_graph, bag, output, name, *replay_args):
         '--ros-args', '-p', f'output:={output}', '-p', 'chunk_interval:=0.2',
         '-p', "topics:=['/task', '/chatter', '/dfa/step']"])
     player = ros_graph.start_node(f'replay_{name}', 'sapientino_bag', 'replay', [
-        str(bag), '--wait-for-subscribers', '1', *replay_args])
+        str(bag), '--wait-for-subscribers', '1', '--start-paused', *replay_args])
+    # Both sides matched before the first message: the player sees the recorder
+    # (--wait-for-subscribers), the recorder says it sees the player's topics (its log).
+    topics = list(BagReader(bag).topics)
+    ros_graph.spin_until(lambda: all(f'{t}: 1 publisher(s) matched' in
+                                     recorder.log_path.read_text(errors='replace')
+                                     for t in topics), 30, f'the recorder to match {topics}')
+    resume = ros_graph.node.create_client(Trigger, '/replay/resume')
+    assert ros_graph.call(resume, Trigger.Request()).message == 'playing'
     ros_graph.spin_until(lambda: player.popen.poll() is not None, 40, 'the replay to end')
     assert player.popen.returncode == 0
     finished(ros_graph, player)
@@ -99,7 +108,12 @@ def test_replay_topic_selection_remap_and_bad_input(ros_graph, tmp_path):
     renamed = ros_graph.collect(String, '/renamed', 10)
     player = ros_graph.start_node('replay', 'sapientino_bag', 'replay', [
         str(tmp_path / 'bag'), '--topics', '/chatter', '--remap', '/chatter:=/renamed',
-        '--rate', '4', '--wait-for-subscribers', '1'])
+        '--rate', '4', '--wait-for-subscribers', '1', '--start-paused'])
+    is_paused = ros_graph.node.create_client(Trigger, '/replay/is_paused')
+    toggle = ros_graph.node.create_client(Trigger, '/replay/toggle_paused')
+    assert ros_graph.call(is_paused, Trigger.Request()).success
+    assert not renamed
+    assert ros_graph.call(toggle, Trigger.Request()).message == 'playing'
     ros_graph.spin_until(lambda: len(renamed) == 5, 30, '5 messages on /renamed')
     assert [m.data for m in renamed] == [f'm{i}' for i in range(5)]
     assert player.popen.wait(20) == 0

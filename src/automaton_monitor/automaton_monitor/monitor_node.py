@@ -21,6 +21,7 @@ from automaton_monitor.task import Task
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -107,7 +108,9 @@ class MonitorNode(Node):
         self.state_pub = self.create_publisher(Int32, 'dfa/state', LATCHED_QOS)
         self.reward_pub = self.create_publisher(Float64, 'dfa/reward', STEP_QOS)
         self.step_pub = self.create_publisher(Float64MultiArray, 'dfa/step', STEP_QOS)
-        self.colour_sub = self.create_subscription(String, 'colour', self.on_colour, STEP_QOS)
+        self.colour_sub = self.create_subscription(
+            String, 'colour', self.on_colour, STEP_QOS,
+            event_callbacks=SubscriptionEventCallbacks(matched=self.on_colour_matched))
         self.reset_srv = self.create_service(Trigger, 'dfa/reset', self.on_reset)
         self.markers_sub = None
         if map_colours:
@@ -122,6 +125,15 @@ class MonitorNode(Node):
             f'task {task_string!r} ({self.task.formula_kind}): {self.task.n_states} DFA states, '
             f'propositions {list(self.task.propositions)}, mode {mode}, shaping '
             f'{settings.shaping}')
+
+    def on_colour_matched(self, status) -> None:
+        """Say when a colour source connects or goes: the first thing to check on a robot.
+
+        A publisher that sees this subscription may start before this side has matched it
+        (DDS discovery is not symmetric); this line is the monitor's own word that it has.
+        """
+        change = 'matched' if status.current_count_change > 0 else 'gone'
+        self.get_logger().info(f'colour: publisher {change} ({status.current_count} now)')
 
     def _declare(self, name: str, default, description: str):
         # Dynamic typing: `-p step_cost:=-1` (an integer) must not abort start-up with a type

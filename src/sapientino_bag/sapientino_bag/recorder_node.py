@@ -134,6 +134,7 @@ class RecorderNode(Node):
                                 chunk_interval=float(param('chunk_interval').value))
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: set[str] = set()
+        self.matched: dict[str, int] = {}
         self._last_write_error = 0.0
         self.batch_group = TakenInBatches()
         batch_period = float(param('batch_period').value)
@@ -147,6 +148,7 @@ class RecorderNode(Node):
     def discover(self) -> None:
         """Subscribe to selected topics that have publishers; flush an old open chunk."""
         self.writer.poll()
+        self.report_matches()
         for topic, types in self.get_topic_names_and_types():
             if topic in self.subscriptions_by_topic or topic in self.skipped:
                 continue
@@ -182,6 +184,18 @@ class RecorderNode(Node):
             callback_group=self.batch_group)
         self.get_logger().info(f'recording {topic} [{type_name}] '
                                f'({request.reliability}, {request.durability})')
+
+    def report_matches(self) -> None:
+        """Log when a recorded topic's matched publishers change (this side's own count).
+
+        A publisher that sees the recorder may start before the recorder has matched it (DDS
+        discovery is not symmetric); this line says when the recorder has.
+        """
+        for topic, subscription in self.subscriptions_by_topic.items():
+            count = subscription.get_publisher_count()
+            if count != self.matched.get(topic, 0):
+                self.get_logger().info(f'{topic}: {count} publisher(s) matched')
+                self.matched[topic] = count
 
     def take_and_write(self) -> None:
         """Write every pending message of every topic, in order of reception."""

@@ -16,8 +16,9 @@ from dataclasses import replace
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from std_srvs.srv import Trigger
 
 from sapientino_bag.bag_reader import BagReader, message_class
 from sapientino_bag.errors import BagError
@@ -49,6 +50,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         'has N subscribers')
     parser.add_argument('--wait-timeout', type=float, default=30.0, metavar='S',
                         help='give up waiting for subscribers after S seconds (error)')
+    parser.add_argument('--start-paused', action='store_true',
+                        help='start paused: nothing is published until ~/resume is called '
+                        "(ros2 bag play's --start-paused)")
     args = parser.parse_args(argv)
     if not args.rate > 0:
         parser.error(f'--rate must be > 0, got {args.rate}')
@@ -108,6 +112,37 @@ class Player(Node):
         if args.clock > 0:
             from rosgraph_msgs.msg import Clock
             self.clock_publisher = self.create_publisher(Clock, '/clock', 1)
+        # Pause control, as ros2 bag play's services (std_srvs/Trigger here): bag time stands
+        # still while paused and playback continues where it stopped.
+        self.services_executor = SingleThreadedExecutor(context=self.context)
+        self.services_executor.add_node(self)
+        self.paused = args.start_paused
+        self.paused_since = time.monotonic() if self.paused else None
+        self.create_service(Trigger, '~/pause', lambda req, res: self._set_paused(True, res))
+        self.create_service(Trigger, '~/resume', lambda req, res: self._set_paused(False, res))
+        self.create_service(Trigger, '~/toggle_paused',
+                            lambda req, res: self._set_paused(not self.paused, res))
+        self.create_service(Trigger, '~/is_paused', self._is_paused)
+
+    def _set_paused(self, paused: bool, response):
+        if paused and not self.paused:
+            self.paused_since = time.monotonic()
+        self.paused = paused
+        return self._is_paused(None, response)
+
+    def _is_paused(self, _request, response):
+        response.success, response.message = self.paused, 'paused' if self.paused else 'playing'
+        return response
+
+    def wait_while_paused(self) -> float:
+        """Serve the services until resumed; returns how long playback stood still (s)."""
+        if not self.paused:
+            return 0.0
+        while self.paused and self.context.ok():
+            self.services_executor.spin_once(timeout_sec=0.05)
+        stood = time.monotonic() - self.paused_since
+        self.paused_since = None
+        return stood
 
     def wait_for_subscribers(self) -> None:
         count, deadline = self.args.wait_for_subscribers, time.monotonic() + \
@@ -123,7 +158,7 @@ class Player(Node):
                 raise BagError(self.bag.path, f'no {count} subscriber(s) on '
                                               f'{", ".join(missing)} after '
                                               f'{self.args.wait_timeout:.0f} s')
-            rclpy.spin_once(self, timeout_sec=0.05)
+            self.services_executor.spin_once(timeout_sec=0.05)
 
     def publish_clock(self, bag_time_ns: int) -> None:
         from rosgraph_msgs.msg import Clock
@@ -140,13 +175,14 @@ class Player(Node):
         state, timed = playback_order(self.bag.messages(self.publishers_by_topic),
                                       self.latched if first else set(), start_ns)
         count = 0
+        self.wait_while_paused()
         for message in state:
             self.publishers_by_topic[message.topic].publish(message.data)
             count += 1
         clock = PlaybackClock(start_ns, time.monotonic(), self.args.rate)
         progress = Progress(max(0.0, (end_ns - start_ns) / 1e9))
         clock_period = 1.0 / self.args.clock if self.clock_publisher else None
-        next_clock = time.monotonic()
+        next_clock = served = time.monotonic()
         for message in timed:
             if message.log_time > end_ns:
                 break
@@ -155,13 +191,21 @@ class Player(Node):
                 if not self.context.ok():
                     return count
                 now = time.monotonic()
+                if now - served >= 0.05:     # the pause services, also at high rates
+                    self.services_executor.spin_once(timeout_sec=0.0)
+                    served = now
+                if self.paused:
+                    stood = self.wait_while_paused()
+                    clock = replace(clock, wall_start=clock.wall_start + stood)
+                    due, next_clock, now = due + stood, next_clock + stood, time.monotonic()
                 if clock_period is not None and now >= next_clock:
                     self.publish_clock(clock.bag_time(now))
                     next_clock += clock_period
                 if now >= due:
                     break
                 wake = due if clock_period is None else min(due, next_clock)
-                time.sleep(min(0.05, max(0.0, wake - now)))
+                self.services_executor.spin_once(timeout_sec=min(0.05, max(0.0, wake - now)))
+                served = time.monotonic()
             self.publishers_by_topic[message.topic].publish(message.data)
             count += 1
             progress.show((message.log_time - start_ns) / 1e9, count)
@@ -210,5 +254,6 @@ def main(argv: list[str] | None = None) -> None:
         pass
     finally:
         if player is not None:
+            player.services_executor.shutdown()
             player.destroy_node()
         rclpy.try_shutdown()
