@@ -116,6 +116,8 @@ def test_lockstep_steps_colours_reset_and_bad_twists(ros_graph):
     g.spin_until(lambda: len(odom) == n + 5 and len(colour) == n + 5, what='step 0 again')
     assert (odom[-1].pose.pose.position.x, odom[-1].pose.pose.position.y) == (2.0, 3.0)
     assert odom[-1].twist.twist.linear.x == 0.0 and colour[-1].data == ''
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in odom]
+    assert all(a < b for a, b in zip(stamps, stamps[1:])), 'a reset reused a stamp'
     log = tail(g.group.processes[0].log_path, 50)
     assert 'non-finite cmd_vel' in log
     # SIGINT: a clean exit with status 0
@@ -241,7 +243,8 @@ def test_simulator_episodes_time_and_seeded_random_starts():
         assert sim.reset() is None                  # random starts are never on a colour
         starts.append(sim.state)
         sim.step(0.0, 0.1)
-    assert sim.episode == 6 and sim.step_index == 1 and sim.sim_time_ns == 6_000_000_000
+    # 6 resets and 6 steps: a reset takes a tick of sim time as a step does
+    assert sim.episode == 6 and sim.step_index == 1 and sim.sim_time_ns == 12_000_000_000
     again = Simulator(SimConfig(map='map3_hard', random_start=True, seed=4))
     assert [again.reset() or again.state for _ in range(6)] == starts
     assert len(set(starts)) > 1

@@ -151,13 +151,18 @@ class Simulator:
         self.episode = 0
         self.step_index = 0
         self.total_steps = 0
+        self.resets = 0
         self.yaw_rate = 0.0
         self.state = self._start_state()
 
     @property
     def sim_time_ns(self) -> int:
-        """Simulated time in nanoseconds: ``dt`` per step since start-up, never reset."""
-        return round(self.total_steps * self.dyn.dt * 1e9)
+        """Simulated time in nanoseconds: ``dt`` per step and per reset since start-up.
+
+        A reset takes one tick too, so step 0 of an episode is stamped after the last step of
+        the one before: every odometry message of a run has a newer stamp than the last.
+        """
+        return round((self.total_steps + self.resets) * self.dyn.dt * 1e9)
 
     def _start_state(self) -> RobotState:
         if self.config.random_start:
@@ -179,6 +184,7 @@ class Simulator:
             if seed_changed:
                 self.rng = np.random.default_rng(self.config.seed)
         self.episode += 1
+        self.resets += 1
         self.step_index = 0
         self.yaw_rate = 0.0
         self.state = self._start_state()
