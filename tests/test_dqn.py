@@ -84,14 +84,15 @@ def test_double_dqn_target_and_terminal_mask():
     online = GatedExpertQNetwork(3, 2, 5, 8)
     target = GatedExpertQNetwork(3, 2, 5, 8)
     batch = batch_of([1.0, 1.0], [0.0, 1.0], next_state=1)
-    config = DQNConfig(gamma=0.5, double_dqn=True)
+    config = DQNConfig(gamma=0.5, double_dqn=True, advantage_learning=0.0)
     with torch.no_grad():
         a_star = online(batch.next_obs, batch.next_dfa_state).argmax(1)
         value = target(batch.next_obs, batch.next_dfa_state)[torch.arange(2), a_star]
     got = td_target(online, target, batch, config)
     assert got[0] == pytest.approx(1.0 + 0.5 * float(value[0]))
     assert got[1] == pytest.approx(1.0)  # terminal: no bootstrap
-    plain = td_target(online, target, batch, DQNConfig(gamma=0.5, double_dqn=False))
+    plain = td_target(online, target, batch, DQNConfig(gamma=0.5, double_dqn=False,
+                                                        advantage_learning=0.0))
     with torch.no_grad():
         best = target(batch.next_obs, batch.next_dfa_state).max(1).values
     assert plain[0] == pytest.approx(1.0 + 0.5 * float(best[0]))
@@ -169,17 +170,21 @@ def test_bad_hyperparameters_are_named():
         DQNConfig.from_dict({'lr': 0.1})
 
 
-@pytest.mark.parametrize('fused_adam', [True, False])
-def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam):
+@pytest.mark.parametrize('fused_adam, advantage_learning', [(True, 0.0), (False, 0.0),
+                                                           (True, 0.8)])
+def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
+                                                                   advantage_learning):
     """The learner's fast numpy path is the torch update, clipping, Adam and Polyak step
-    (Adam as torch's fused kernel on the flat buffers, or the numpy fallback)."""
+    (Adam as torch's fused kernel on the flat buffers, or the numpy fallback), with and
+    without the advantage-learning target."""
     import copy
 
     from crm_agent.dqn import NumpyDQN
 
     rng = np.random.default_rng(0)
     torch.manual_seed(0)
-    config = DQNConfig(hidden=8, max_grad_norm=0.5, tau=0.1, learning_rate=1e-2, gamma=0.9)
+    config = DQNConfig(hidden=8, max_grad_norm=0.5, tau=0.1, learning_rate=1e-2, gamma=0.9,
+                       advantage_learning=advantage_learning)
     ref = GatedExpertQNetwork(6, 4, 5, 8)
     ref_target = copy.deepcopy(ref)
     net, net_target = copy.deepcopy(ref), copy.deepcopy(ref)
@@ -231,3 +236,28 @@ def test_learning_rate_decays_linearly_on_the_env_step_schedule():
     assert learner.optimizer.param_groups[0]['lr'] == pytest.approx(5.5e-4)
     with pytest.raises(ValueError, match='learning_rate_end'):
         DQNConfig(learning_rate_end=0.0).validate()
+
+
+def test_advantage_learning_lowers_the_target_of_non_greedy_actions_by_alpha_times_the_gap():
+    """Advantage learning (Bellemare et al. 2016): target = r + gamma Q'(s', a*) -
+    alpha (max_b Q'(s, b) - Q'(s, a)); the greedy action's target is the plain one."""
+    from crm_agent.dqn import td_target
+
+    torch.manual_seed(1)
+    net = GatedExpertQNetwork(3, 2, 5, 4)
+    obs, nxt = torch.randn(5, 3), torch.randn(5, 3)
+    u = torch.tensor([0, 1, 0, 1, 0])
+    with torch.no_grad():
+        here = net(obs, u)
+    greedy = here.argmax(dim=1)
+    actions = torch.tensor([int(greedy[0]), (int(greedy[1]) + 1) % 5, (int(greedy[2]) + 2) % 5,
+                            int(greedy[3]), (int(greedy[4]) + 4) % 5])
+    batch = Batch(obs, u, actions, torch.full((5,), -0.01), nxt, u, torch.zeros(5))
+    plain = td_target(net, net, batch, DQNConfig(advantage_learning=0.0))
+    gapped = td_target(net, net, batch, DQNConfig(advantage_learning=0.9))
+    gap = here.max(dim=1).values - here.gather(1, actions[:, None]).squeeze(1)
+    torch.testing.assert_close(gapped, plain - 0.9 * gap)
+    assert gapped[0] == plain[0] and gapped[3] == plain[3]
+    assert bool((gapped[[1, 2, 4]] < plain[[1, 2, 4]]).all())
+    with pytest.raises(ValueError, match='advantage_learning'):
+        DQNConfig(advantage_learning=1.0).validate()

@@ -58,6 +58,9 @@ class DQNConfig:
     """target update rate: 1.0 = hard copy, below 1 = Polyak averaging"""
     double_dqn: bool = True
     """pick the next action with the online network, value it with the target network"""
+    advantage_learning: float = 0.3
+    """action-gap increase alpha in [0, 1): the target minus alpha * (V(s) - Q(s, a)) of the
+    target network (advantage learning, Bellemare et al. 2016); 0 = the plain DQN target"""
     huber_delta: float = 1.0
     """Huber loss threshold: quadratic below it, linear above"""
     max_grad_norm: float = 10.0
@@ -81,6 +84,7 @@ class DQNConfig:
             ('train_every', self.train_every >= 1), ('gradient_steps', self.gradient_steps >= 0),
             ('target_update_every', self.target_update_every >= 1),
             ('tau', 0.0 < self.tau <= 1.0), ('huber_delta', self.huber_delta > 0),
+            ('advantage_learning', 0.0 <= self.advantage_learning < 1.0),
             ('max_grad_norm', self.max_grad_norm >= 0),
             ('epsilon_start', 0.0 <= self.epsilon_start <= 1.0),
             ('epsilon_end', 0.0 <= self.epsilon_end <= 1.0),
@@ -186,7 +190,12 @@ def td_target(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork, batch
             next_action = next_target.argmax(dim=1)
         next_value = next_target.gather(1, next_action[:, None]).squeeze(1)
         # Easy to overlook: only goal/failure stop bootstrapping; the time limit does not.
-        return batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
+        target = batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
+        if config.advantage_learning:
+            here = target_net(batch.obs, batch.dfa_state)
+            gap = here.max(dim=1).values - here.gather(1, batch.action[:, None]).squeeze(1)
+            target = target - config.advantage_learning * gap
+        return target
 
 
 def update(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
@@ -315,6 +324,10 @@ class NumpyDQN:
             next_action = q_next_target.argmax(axis=1)
         next_value = q_next_target[rows, next_action]
         target = batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
+        if config.advantage_learning:
+            here, _ = numpy_forward(self.t, batch.obs, batch.dfa_state)
+            target = target - config.advantage_learning * (
+                here.max(axis=1) - here[rows, batch.action])
         q, cache = numpy_forward(self.q, batch.obs, batch.dfa_state)
         q_taken = q[rows, batch.action]
         diff = q_taken - target
