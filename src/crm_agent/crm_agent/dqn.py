@@ -58,7 +58,7 @@ class DQNConfig:
     """target update rate: 1.0 = hard copy, below 1 = Polyak averaging"""
     double_dqn: bool = True
     """pick the next action with the online network, value it with the target network"""
-    advantage_learning: float = 0.3
+    advantage_learning: float = 0.0
     """action-gap increase alpha in [0, 1): the target minus alpha * (V(s) - Q(s, a)) of the
     target network (advantage learning, Bellemare et al. 2016); 0 = the plain DQN target"""
     huber_delta: float = 1.0
