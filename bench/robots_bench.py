@@ -95,7 +95,8 @@ def evaluate_checkpoint(path: Path, grid, dyn) -> tuple[object, object]:
 
 
 def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps: int,
-                          seed: int, checkpoint_every: int, time_cap: float) -> dict:
+                          seed: int, checkpoint_every: int, time_cap: float,
+                          agent_params: list[str] = ()) -> dict:
     import torch
 
     from sapientino_sim.dynamics import Dynamics
@@ -109,7 +110,8 @@ def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps:
     started = time.monotonic()
     proc = launch(run_dir, robots, max_episodes, max_steps, seed, [
         '--random-start', '--agent-param', 'eval_every:=0',
-        '--agent-param', f'checkpoint_every:={checkpoint_every}'])
+        '--agent-param', f'checkpoint_every:={checkpoint_every}',
+        *[a for p in agent_params for a in ('--agent-param', p)]])
     seen_mtime = 0.0
     evaluations = []
     solved = None
@@ -134,8 +136,8 @@ def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps:
                 break
     finally:
         stop(proc)
-    return {'robots': robots, 'solved': solved, 'evaluations': evaluations,
-            'time_cap_s': time_cap}
+    return {'robots': robots, 'agent_params': list(agent_params), 'solved': solved,
+            'evaluations': evaluations, 'time_cap_s': time_cap}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -149,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
                         'e.g. train_every:=4 (repeatable)')
     parser.add_argument('--solve', type=int, nargs='*', default=[1, 4],
                         help='robot counts for the time-to-95%% runs (default: 1 4)')
+    parser.add_argument('--solve-agent-param', action='append', default=[],
+                        metavar='NAME:=VALUE', help='extra agent parameter of the time-to-95%% '
+                        'runs, e.g. advantage_learning:=0.2 (repeatable)')
     parser.add_argument('--max-episode-steps', type=int, default=200,
                         help='episode time limit (default: 200)')
     parser.add_argument('--max-episodes', type=int, default=600,
@@ -169,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     rates = [measure_rate(work, n, args.rate_steps, args.max_episode_steps, args.seed,
                           args.rate_agent_param) for n in args.rates]
     solves = [measure_time_to_solve(work, n, args.max_episodes, args.max_episode_steps,
-                                    args.seed, args.checkpoint_every, args.time_cap)
+                                    args.seed, args.checkpoint_every, args.time_cap,
+                                    args.solve_agent_param)
               for n in args.solve]
 
     print('\n| robots | agent parameters | env steps | agent wall (s) | env steps/s (all robots) |')
@@ -177,15 +183,18 @@ def main(argv: list[str] | None = None) -> int:
     for r in rates:
         print(f'| {r["robots"]} | {" ".join(r["agent_params"]) or "defaults"} | '
               f'{r["env_steps"]} | {r["agent_wall_s"]} | {r["steps_per_s"]} |')
-    print('\n| robots | wall time to 95 % greedy success (s) | training episodes | env steps |')
-    print('|---|---|---|---|')
+    print('\n| robots | agent parameters | wall time to 95 % greedy success (s) | training episodes '
+          '| env steps |')
+    print('|---|---|---|---|---|')
     for s in solves:
+        params = ' '.join(s['agent_params']) or '(defaults)'
         if s['solved']:
-            print(f'| {s["robots"]} | {s["solved"]["wall_s"]} | {s["solved"]["episodes"]} | '
-                  f'{s["solved"]["env_steps"]} |')
+            print(f'| {s["robots"]} | {params} | {s["solved"]["wall_s"]} | '
+                  f'{s["solved"]["episodes"]} | {s["solved"]["env_steps"]} |')
         else:
             best = max((e['success_rate'] for e in s['evaluations']), default=0.0)
-            print(f'| {s["robots"]} | not within {s["time_cap_s"]:.0f} s (best {best:.0%}) | | |')
+            print(f'| {s["robots"]} | {params} | not within {s["time_cap_s"]:.0f} s '
+                  f'(best {best:.0%}) | | |')
     if args.out:
         args.out.write_text(json.dumps({'rates': rates, 'solve': solves}, indent=2))
     return 0
