@@ -57,6 +57,11 @@ def stop(proc: subprocess.Popen, timeout: float = 60.0) -> None:
             proc.wait()
 
 
+def agent_param_args(params: list[str]) -> list[str]:
+    """``['a:=1', 'b:=2']`` -> run.sh's ``['--agent-param', 'a:=1', '--agent-param', 'b:=2']``."""
+    return [arg for param in params for arg in ('--agent-param', param)]
+
+
 def measure_rate(work: Path, robots: int, total_steps: int, max_steps: int, seed: int,
                  agent_params: list[str]) -> dict:
     label = ''.join(f'_{p.replace(":=", "-")}' for p in agent_params)
@@ -67,7 +72,7 @@ def measure_rate(work: Path, robots: int, total_steps: int, max_steps: int, seed
     # Fixed start, no evaluation episodes: every robot runs full-length training episodes.
     proc = launch(run_dir, robots, episodes, max_steps, seed,
                   ['--agent-param', 'eval_every:=0', '--agent-param', 'checkpoint_every:=0',
-                   *[a for p in agent_params for a in ('--agent-param', p)]])
+                   *agent_param_args(agent_params)])
     try:
         proc.wait(timeout=900)
     finally:
@@ -96,7 +101,7 @@ def evaluate_checkpoint(path: Path, grid, dyn) -> tuple[object, object]:
 
 def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps: int,
                           seed: int, checkpoint_every: int, time_cap: float,
-                          agent_params: list[str] = ()) -> dict:
+                          agent_params: list[str]) -> dict:
     import torch
 
     from sapientino_sim.dynamics import Dynamics
@@ -111,7 +116,7 @@ def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps:
     proc = launch(run_dir, robots, max_episodes, max_steps, seed, [
         '--random-start', '--agent-param', 'eval_every:=0',
         '--agent-param', f'checkpoint_every:={checkpoint_every}',
-        *[a for p in agent_params for a in ('--agent-param', p)]])
+        *agent_param_args(agent_params)])
     seen_mtime = 0.0
     evaluations = []
     solved = None
@@ -136,7 +141,7 @@ def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps:
                 break
     finally:
         stop(proc)
-    return {'robots': robots, 'agent_params': list(agent_params), 'solved': solved,
+    return {'robots': robots, 'agent_params': agent_params, 'solved': solved,
             'evaluations': evaluations, 'time_cap_s': time_cap}
 
 
@@ -187,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
           '| env steps |')
     print('|---|---|---|---|---|')
     for s in solves:
-        params = ' '.join(s['agent_params']) or '(defaults)'
+        params = ' '.join(s['agent_params']) or 'defaults'
         if s['solved']:
             print(f'| {s["robots"]} | {params} | {s["solved"]["wall_s"]} | '
                   f'{s["solved"]["episodes"]} | {s["solved"]["env_steps"]} |')
