@@ -1,0 +1,71 @@
+"""Print a checkpoint's greedy episode step by step with its Q-values (a diagnostic, not a test).
+
+    bash -c 'source scripts/setup_env.sh && sapi_setup && \\
+        python bench/greedy_trace.py bench_out_al02/runs/map2_hard_crm_s0/checkpoints/last.pt \\
+            --map map2_hard --start 0 --steps 40'
+
+``--start`` indexes the evaluation starts of :func:`crm_agent.evaluation.evaluation_starts`
+(0 = the map's fixed start, 1..100 = the random ones). One line per step: position, heading,
+speed, DFA state, the five Q-values (LEFT, FORWARD, RIGHT, BACKWARD, NOP) and the greedy action.
+This is how docs/crm_agent.md's diagnosis of the dipping evaluations was made (a robot at rest
+whose idle actions tie with the moving ones; Q-values inflated above any possible return).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+
+def main(argv: list[str] | None = None) -> int:
+    from automaton_monitor.task import Task
+    from crm_agent.checkpoint import load_checkpoint
+    from crm_agent.evaluation import evaluation_starts
+    from crm_agent.features import map_state_features
+    from sapientino_sim.dynamics import Dynamics
+    from sapientino_sim.maps import load_map
+    from sapientino_sim.vector_sim import VectorSim
+
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('checkpoint')
+    parser.add_argument('--map', required=True, help='seed map name or map file')
+    parser.add_argument('--start', type=int, default=0, help='evaluation start index (0 = fixed)')
+    parser.add_argument('--steps', type=int, default=60)
+    args = parser.parse_args(argv)
+
+    checkpoint = load_checkpoint(args.checkpoint)
+    task = Task.from_description(checkpoint.dfa_description)
+    grid, dyn = load_map(args.map), Dynamics()
+    x, y, theta = evaluation_starts(grid, dyn)
+    if not 0 <= args.start < x.shape[0]:
+        parser.error(f'--start must be in 0..{x.shape[0] - 1}')
+    pick = slice(args.start, args.start + 1)
+    sim = VectorSim(grid, dyn, 1)
+    symbol_of_code = np.append(task.symbol_index_for_colours(grid.colour_names), 0)  # -1 -> 0
+    code = sim.reset(np.arange(1), x[pick], y[pick], theta[pick])
+    # Step 0 as the monitor does it: the start cell's colour event from the initial state.
+    start = (np.full(1, task.initial), symbol_of_code[code])
+    u = task.next_state[start]
+    if task.terminal[start][0]:
+        print('the start is already terminal')
+        return 0
+    for step in range(args.steps):
+        obs = map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, checkpoint.extent)
+        q = checkpoint.learner.q_values(obs, u)[0]
+        action = int(q.argmax())
+        print(f'{step:4d} x={sim.x[0]:5.2f} y={sim.y[0]:5.2f} theta={sim.theta_deg[0]:4.0f} '
+              f'v={sim.v[0]:.2f} u={int(u[0])} q={np.round(q, 3)} -> {action}')
+        symbol = symbol_of_code[sim.step(np.array([action]))]
+        done = bool(task.terminal[u[0], symbol[0]])
+        success = bool(task.success[u[0], symbol[0]])
+        u = task.next_state[u, symbol]
+        if done:
+            print(f'episode over after {step + 1} steps: {"goal" if success else "failure"}')
+            break
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
