@@ -170,13 +170,16 @@ def test_bad_hyperparameters_are_named():
         DQNConfig.from_dict({'lr': 0.1})
 
 
-@pytest.mark.parametrize('fused_adam, advantage_learning', [(True, 0.0), (False, 0.0),
-                                                           (True, 0.8)])
+@pytest.mark.parametrize('fused_adam, advantage_learning, idle_penalty',
+                         [(True, 0.0, 0.0), (False, 0.0, 0.0), (True, 0.8, 0.0),
+                          (True, 0.2, 0.05)])
 def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
-                                                                   advantage_learning):
+                                                                   advantage_learning,
+                                                                   idle_penalty):
     """The learner's fast numpy path is the torch update, clipping, Adam and Polyak step
     (Adam as torch's fused kernel on the flat buffers, or the numpy fallback), with and
-    without the advantage-learning target."""
+    without the advantage-learning target and the idle penalty (a third of each batch
+    changed nothing)."""
     import copy
 
     from crm_agent.dqn import NumpyDQN
@@ -184,7 +187,7 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
     rng = np.random.default_rng(0)
     torch.manual_seed(0)
     config = DQNConfig(hidden=8, max_grad_norm=0.5, tau=0.1, learning_rate=1e-2, gamma=0.9,
-                       advantage_learning=advantage_learning)
+                       advantage_learning=advantage_learning, idle_penalty=idle_penalty)
     ref = GatedExpertQNetwork(6, 4, 5, 8)
     ref_target = copy.deepcopy(ref)
     net, net_target = copy.deepcopy(ref), copy.deepcopy(ref)
@@ -200,6 +203,9 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
                             rng.standard_normal(size, dtype=np.float32),
                             rng.standard_normal((size, 6), dtype=np.float32),
                             rng.integers(0, 4, size), (rng.random(size) < 0.3).astype(np.float32))
+        idle = np.arange(size) % 3 == 0
+        batch.next_obs[idle] = batch.obs[idle]
+        batch.next_dfa_state[idle] = batch.dfa_state[idle]
         want = update(ref, ref_target, ref_optim,
                       Batch(*(torch.from_numpy(np.asarray(a)) for a in batch)), config)
         update_target(ref, ref_target, config.tau)
@@ -261,3 +267,24 @@ def test_advantage_learning_lowers_the_target_of_non_greedy_actions_by_alpha_tim
     assert bool((gapped[[1, 2, 4]] < plain[[1, 2, 4]]).all())
     with pytest.raises(ValueError, match='advantage_learning'):
         DQNConfig(advantage_learning=1.0).validate()
+
+
+def test_idle_penalty_lowers_only_the_targets_of_experiences_that_changed_nothing():
+    """An experience whose next features and DFA state equal the current ones (NOP at rest)
+    gets its target lowered by the penalty; a move, or a DFA change at the same pose, does not."""
+    from crm_agent.dqn import td_target
+
+    torch.manual_seed(2)
+    net = GatedExpertQNetwork(6, 3, 5, 4)
+    obs = torch.randn(4, 6)
+    nxt = obs.clone()
+    nxt[1, 0] += 0.05                            # moved a little
+    u = torch.tensor([0, 1, 1, 2])
+    next_u = torch.tensor([0, 1, 2, 2])          # row 2: same pose, the DFA advanced
+    batch = Batch(obs, u, torch.tensor([4, 1, 3, 4]), torch.zeros(4), nxt, next_u,
+                  torch.zeros(4))
+    plain = td_target(net, net, batch, DQNConfig())
+    penalised = td_target(net, net, batch, DQNConfig(idle_penalty=0.05))
+    torch.testing.assert_close(penalised - plain, torch.tensor([-0.05, 0.0, 0.0, -0.05]))
+    with pytest.raises(ValueError, match='idle_penalty'):
+        DQNConfig(idle_penalty=-0.1).validate()

@@ -61,6 +61,10 @@ class DQNConfig:
     advantage_learning: float = 0.0
     """action-gap increase alpha in [0, 1): the target minus alpha * (V(s) - Q(s, a)) of the
     target network (advantage learning, Bellemare et al. 2016); 0 = the plain DQN target"""
+    idle_penalty: float = 0.0
+    """subtracted from the target of an experience that changed nothing (next features and
+    DFA state equal to the current ones, e.g. NOP at rest); an optimal policy never idles, so
+    it keeps the optimal policy and widens the idle actions' gap beyond (1 - gamma) * V"""
     huber_delta: float = 1.0
     """Huber loss threshold: quadratic below it, linear above"""
     max_grad_norm: float = 10.0
@@ -85,6 +89,7 @@ class DQNConfig:
             ('target_update_every', self.target_update_every >= 1),
             ('tau', 0.0 < self.tau <= 1.0), ('huber_delta', self.huber_delta > 0),
             ('advantage_learning', 0.0 <= self.advantage_learning < 1.0),
+            ('idle_penalty', self.idle_penalty >= 0.0),
             ('max_grad_norm', self.max_grad_norm >= 0),
             ('epsilon_start', 0.0 <= self.epsilon_start <= 1.0),
             ('epsilon_end', 0.0 <= self.epsilon_end <= 1.0),
@@ -195,6 +200,10 @@ def td_target(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork, batch
             here = target_net(batch.obs, batch.dfa_state)
             gap = here.max(dim=1).values - here.gather(1, batch.action[:, None]).squeeze(1)
             target = target - config.advantage_learning * gap
+        if config.idle_penalty:
+            idle = ((batch.next_obs == batch.obs).all(dim=1)
+                    & (batch.next_dfa_state == batch.dfa_state))
+            target = target - config.idle_penalty * idle.to(target.dtype)
         return target
 
 
@@ -328,6 +337,10 @@ class NumpyDQN:
             here, _ = numpy_forward(self.t, batch.obs, batch.dfa_state)
             target = target - config.advantage_learning * (
                 here.max(axis=1) - here[rows, batch.action])
+        if config.idle_penalty:
+            idle = ((batch.next_obs == batch.obs).all(axis=1)
+                    & (batch.next_dfa_state == batch.dfa_state))
+            target = target - np.float32(config.idle_penalty) * idle
         q, cache = numpy_forward(self.q, batch.obs, batch.dfa_state)
         q_taken = q[rows, batch.action]
         diff = q_taken - target

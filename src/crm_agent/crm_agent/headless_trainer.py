@@ -41,7 +41,7 @@ from crm_agent.twist import Action
 #: learning 0.2 (greedy evaluations stopped dipping on five of the six seed maps). agent_node
 #: keeps DQNConfig's 1 update per step and no advantage learning; pass gradient_steps:=2
 #: advantage_learning:=0.2 for the same configuration there.
-HEADLESS_DEFAULTS = DQNConfig(gradient_steps=2, advantage_learning=0.2)
+HEADLESS_DEFAULTS = DQNConfig(gradient_steps=2, advantage_learning=0.2, idle_penalty=0.02)
 
 
 def headless_defaults() -> DQNConfig:
