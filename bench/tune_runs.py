@@ -8,7 +8,7 @@
 ``opts`` are TrainerOptions fields, ``cfg`` DQNConfig fields on top of DQNConfig's defaults
 (not the headless defaults: name ``gradient_steps`` explicitly). Printed per run: first
 evaluation >= 95 % (``first``), strict solved-from episode (``sfrom``), best success %, env
-steps, updates, wall time, env steps/s and every evaluation's success %.
+steps, updates, wall time, env steps/s, every evaluation's success % and fixed-start length.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ def run(map_name: str, seed: int, episodes: int, opts: dict, cfg: dict) -> dict:
             'first': result.first_solved_episode, 'sfrom': result.solved_from_episode,
             'best': round(result.best['success_rate'] * 100), 'steps': result.env_steps,
             'upd': result.updates, 'wall': result.wall_s, 'sps': result.sps,
-            'evals': [round(e['success_rate'] * 100) for e in result.evaluations]}
+            'evals': [round(e['success_rate'] * 100) for e in result.evaluations],
+            'fixed_len': [e['fixed_start_length'] for e in result.evaluations]}
 
 
 def main(argv: list[str]) -> int:
