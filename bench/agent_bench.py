@@ -7,8 +7,9 @@ the headless rate, and episodes to 95 % greedy success on map2_easy. Not a test.
 1. ROS lockstep: sim_node + monitor_node + agent_node as processes on an isolated domain (no
    recorder), ``--ros-steps`` training steps after ``learning_starts``; the agent's own
    summary gives steps/s (env steps / wall time of the training phase).
-2. Headless: the same DQN configuration with 1 robot (like for like) and with the fast-path
-   configuration (``--robots`` robots, ``train_every`` = robots / 4).
+2. Headless: the same DQN configuration (the defaults, 2 updates per env step) with 1 and 8
+   robots, 8 robots at 1 update per step, and ``--robots`` robots at 1 update per
+   ``robots / 4`` env steps.
 3. Episodes to solved: headless training on map2_easy for ``--seeds`` seeds, greedy
    evaluation (100 random starts + fixed start) every 10 episodes; first evaluation >= 95 %.
 Results are printed as a Markdown table (paste into docs/crm_agent.md).
@@ -95,7 +96,6 @@ def episodes_to_solved(seeds: int, episodes: int, config, robots: int) -> list[d
 
 def main(argv: list[str] | None = None) -> int:
     from crm_agent.dqn import DQNConfig
-    from crm_agent.headless_trainer import headless_defaults
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='small numbers (smoke use)')
@@ -110,26 +110,29 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.ros_steps, args.headless_steps, args.seeds, args.episodes = 500, 2000, 1, 20
     torch.set_num_threads(1)
-    config = DQNConfig()
-    fast = DQNConfig(train_every=max(1, args.robots // 4))
+    config = DQNConfig()   # the defaults of every path: 2 updates / step
+    one = DQNConfig(gradient_steps=1)
+    fast = DQNConfig(gradient_steps=1, train_every=max(1, args.robots // 4))
     lines = [f'# agent_bench ({time.strftime("%Y-%m-%d %H:%M")}, {os.cpu_count()} CPUs)', '',
              '| path | CRM | robots | DQN schedule | env steps/s |', '|---|---|---|---|---|']
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if not args.skip_ros:
-            for crm in (True, False):
-                r = ros_rate(args.ros_steps, crm, work, {'learning_starts': 500})
-                print(f'ROS lockstep, CRM {crm}: {r}', flush=True)
-                lines.append(f'| ROS lockstep | {"on" if crm else "off"} | 1 | 1 update / step '
+            for crm, cfg, label in ((True, config, '2 updates / step (defaults)'),
+                                    (False, config, '2 updates / step (defaults)'),
+                                    (True, one, '1 update / step')):
+                extra = {'learning_starts': 500, 'gradient_steps': cfg.gradient_steps}
+                r = ros_rate(args.ros_steps, crm, work / label.split()[0], extra)
+                print(f'ROS lockstep, CRM {crm}, {label}: {r}', flush=True)
+                lines.append(f'| ROS lockstep | {"on" if crm else "off"} | 1 | {label} '
                              f'| {r["steps_per_s"]:.0f} |')
-        for robots, cfg, label in ((1, config, '1 update / step'),
-                                   (8, config, '1 update / step'),
-                                   (8, headless_defaults(),
-                                    '2 updates / step (the headless default)'),
+        for robots, cfg, label in ((1, config, '2 updates / step (defaults)'),
+                                   (8, config, '2 updates / step (defaults)'),
+                                   (8, one, '1 update / step'),
                                    (args.robots, fast,
                                     f'1 update / {fast.train_every} steps')):
             r = headless_rate(args.headless_steps, robots, True, cfg)
-            print(f'headless, {robots} robots: {r}', flush=True)
+            print(f'headless, {robots} robots, {label}: {r}', flush=True)
             lines.append(f'| headless | on | {robots} | {label} | {r["steps_per_s"]:.0f} |')
     if not args.skip_solve:
         print(f'episodes to 95 % greedy success on map2_easy ({args.seeds} seeds):', flush=True)

@@ -39,8 +39,10 @@ def all_chain_transitions() -> Transitions:
 
 
 def test_update_learns_the_chain_values():
+    # The plain DQN target (no action-gap terms), whose fixed point is gamma ** distance.
     config = DQNConfig(hidden=32, gamma=GAMMA, learning_rate=3e-3, batch_size=20,
-                       learning_starts=0, tau=0.05, buffer_size=100)
+                       learning_starts=0, tau=0.05, buffer_size=100, gradient_steps=1,
+                       advantage_learning=0.0, idle_penalty=0.0)
     learner = Learner(CHAIN, 1, config, seed=0)
     for _ in range(20):
         learner.buffer.add_batch(all_chain_transitions())
@@ -54,7 +56,8 @@ def test_update_learns_the_chain_values():
 
 
 def test_learner_loop_solves_the_chain_from_experience():
-    """act -> environment -> observe, the way the trainer and the node drive the learner."""
+    """act -> environment -> observe, the way the trainer and the node drive the learner
+    (the default DQN terms: 2 updates per env step, advantage learning, idle penalty)."""
     config = DQNConfig(hidden=32, gamma=GAMMA, batch_size=32, learning_starts=50,
                        epsilon_decay_steps=400, tau=0.05, buffer_size=2000)
     learner = Learner(CHAIN, 1, config, seed=1)
@@ -66,7 +69,8 @@ def test_learner_loop_solves_the_chain_from_experience():
         learner.observe(Transitions(one_hot(position), u, action, reward, one_hot(nxt), u,
                                     terminal), env_steps=4)
         position = np.where(terminal > 0, 0, nxt)
-    assert learner.env_steps == 1200 and learner.updates == 1200 - 50 + 1
+    assert config.gradient_steps == 2
+    assert learner.env_steps == 1200 and learner.updates == 2 * (1200 - 50 + 1)
     greedy = learner.act(one_hot(np.arange(CHAIN - 1)), np.zeros(4, np.int64), greedy=True)
     assert np.all(greedy == RIGHT)
 
@@ -283,7 +287,7 @@ def test_idle_penalty_lowers_only_the_targets_of_experiences_that_changed_nothin
     next_u = torch.tensor([0, 1, 2, 2])          # row 2: same pose, the DFA advanced
     batch = Batch(obs, u, torch.tensor([4, 1, 3, 4]), torch.zeros(4), nxt, next_u,
                   torch.zeros(4))
-    plain = td_target(net, net, batch, DQNConfig())
+    plain = td_target(net, net, batch, DQNConfig(idle_penalty=0.0))
     penalised = td_target(net, net, batch, DQNConfig(idle_penalty=0.05))
     torch.testing.assert_close(penalised - plain, torch.tensor([-0.05, 0.0, 0.0, -0.05]))
     with pytest.raises(ValueError, match='idle_penalty'):

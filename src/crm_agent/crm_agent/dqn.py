@@ -50,18 +50,18 @@ class DQNConfig:
     """environment steps (all robots together) before the first gradient step"""
     train_every: int = 1
     """environment steps (all robots together) between training rounds"""
-    gradient_steps: int = 1
-    """gradient steps per training round"""
+    gradient_steps: int = 2
+    """gradient steps per training round (2 per env step learned in fewer episodes than 1)"""
     target_update_every: int = 1
     """gradient steps between target-network updates"""
     tau: float = 0.01
     """target update rate: 1.0 = hard copy, below 1 = Polyak averaging"""
     double_dqn: bool = True
     """pick the next action with the online network, value it with the target network"""
-    advantage_learning: float = 0.0
+    advantage_learning: float = 0.2
     """action-gap increase alpha in [0, 1): the target minus alpha * (V(s) - Q(s, a)) of the
     target network (advantage learning, Bellemare et al. 2016); 0 = the plain DQN target"""
-    idle_penalty: float = 0.0
+    idle_penalty: float = 0.02
     """subtracted from the target of an experience that changed nothing (next features and
     DFA state equal to the current ones, e.g. NOP at rest); an optimal policy never idles, so
     it keeps the optimal policy and widens the idle actions' gap beyond (1 - gamma) * V"""

@@ -35,14 +35,11 @@ from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.run_log import RunLog
 from crm_agent.twist import Action
 
-#: Defaults of the fast path, chosen by measurement (docs/crm_agent.md): DQNConfig's defaults
-#: with 2 gradient steps per environment step (the target counts episodes, and more updates
-#: per episode learned map1_easy and map2_hard faster and steadier than 1), advantage learning
-#: 0.2 and an idle penalty of 0.02 (greedy robots at rest no longer pick an action that changes
-#: nothing; with both, all six seed maps are solved and stay solved). agent_node keeps
-#: DQNConfig's 1 update per step, no advantage learning and no idle penalty; pass
-#: gradient_steps:=2 advantage_learning:=0.2 idle_penalty:=0.02 for the same configuration.
-HEADLESS_DEFAULTS = DQNConfig(gradient_steps=2, advantage_learning=0.2, idle_penalty=0.02)
+#: Defaults of the fast path: DQNConfig's own, which are the ones the benchmark chose
+#: (docs/crm_agent.md, "Choosing the defaults"): 2 gradient steps per environment step,
+#: advantage learning 0.2 and an idle penalty of 0.02. agent_node and the offline trainer use
+#: the same defaults, so one configuration is measured on every path.
+HEADLESS_DEFAULTS = DQNConfig()
 
 
 def headless_defaults() -> DQNConfig:
