@@ -64,7 +64,7 @@ class DQNConfig:
     idle_penalty: float = 0.02
     """subtracted from the target of an experience that changed nothing (next features and
     DFA state equal to the current ones, e.g. NOP at rest); an optimal policy never idles, so
-    it keeps the optimal policy and widens the idle actions' gap beyond (1 - gamma) * V"""
+    it keeps the optimal policy and widens the idle actions' gap beyond one step's worth"""
     huber_delta: float = 1.0
     """Huber loss threshold: quadratic below it, linear above"""
     max_grad_norm: float = 10.0
