@@ -6,8 +6,9 @@
           \\"opts\\": {\\"robots\\": 8}, \\"cfg\\": {\\"gradient_steps\\": 2}}"'
 
 ``opts`` are TrainerOptions fields, ``cfg`` DQNConfig fields on top of DQNConfig's defaults
-(the defaults of every path since the idle-penalty benchmark; the older rows of the table
-name every field they changed from the defaults of their time). Printed per run: first
+(the defaults of every path since the idle-penalty benchmark; to rerun an older row of the
+table, give the fields that changed since their values of then: gradient_steps 1,
+advantage_learning 0, idle_penalty 0, plus what the row names). Printed per run: first
 evaluation >= 95 % (``first``), strict solved-from episode (``sfrom``), best success %, env
 steps, updates, wall time, env steps/s, every evaluation's success % and fixed-start length.
 """
