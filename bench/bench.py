@@ -76,8 +76,8 @@ def run_job(job: Job) -> dict:
     """Train one run and write its JSON (called in a worker process or in-process)."""
     import torch
 
-    from crm_agent.headless_trainer import (TrainerOptions, headless_defaults, seed_task_string,
-                                            train)
+    from crm_agent.dqn import DQNConfig
+    from crm_agent.headless_trainer import TrainerOptions, seed_task_string, train
 
     torch.set_num_threads(1)
     task_string = seed_task_string(job.map)
@@ -93,7 +93,7 @@ def run_job(job: Job) -> dict:
             max_episode_steps=job.max_episode_steps, eval_every=job.eval_every,
             eval_starts=job.eval_starts, run_dir=str(Path(job.out) / 'runs' / job.name),
             tensorboard=False, quiet=True)
-        config = headless_defaults()
+        config = DQNConfig()
         result = train(options, config).to_dict()
         result['hyperparameters'] = config.to_dict()
     record = {'map': job.map, 'config': job.config, 'seed': job.seed, 'task': task_string,

@@ -35,17 +35,6 @@ from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.run_log import RunLog
 from crm_agent.twist import Action
 
-#: Defaults of the fast path: DQNConfig's own, which are the ones the benchmark chose
-#: (docs/crm_agent.md, "Choosing the defaults"): 2 gradient steps per environment step,
-#: advantage learning 0.2 and an idle penalty of 0.02. agent_node and the offline trainer use
-#: the same defaults, so one configuration is measured on every path.
-HEADLESS_DEFAULTS = DQNConfig()
-
-
-def headless_defaults() -> DQNConfig:
-    """A fresh copy of :data:`HEADLESS_DEFAULTS`."""
-    return DQNConfig.from_dict(HEADLESS_DEFAULTS.to_dict())
-
 
 @dataclass
 class TrainerOptions:
@@ -339,7 +328,7 @@ class HeadlessTrainer:
 
 def train(options: TrainerOptions, config: DQNConfig | None = None) -> TrainResult:
     """Run one headless training (importable; the CLI is a thin wrapper)."""
-    config = config or headless_defaults()
+    config = config or DQNConfig()  # the measured defaults, the same on every path
     config.validate()
     return HeadlessTrainer(options, config).run()
 
@@ -361,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 help=f'{helps[f.name]} (default: {default!r})')
     parser.add_argument('--threads', type=int, default=1,
                         help='torch CPU threads (default: 1)')
-    add_config_arguments(parser, HEADLESS_DEFAULTS)
+    add_config_arguments(parser)
     return parser
 
 
