@@ -71,6 +71,13 @@ class RosHarness:
             self.spin_until(lambda: endpoint.get_publisher_count() >= count, timeout,
                             f'{count} publisher(s) on {endpoint.topic_name}')
 
+    def subscription_reliabilities(self, topic: str, node_name: str) -> list:
+        """Reliability of each of ``node_name``'s subscriptions to ``topic`` as discovered from
+        here (empty: none seen yet; discovery can lag behind the node's own view of the graph)."""
+        return [info.qos_profile.reliability
+                for info in self.node.get_subscriptions_info_by_topic(topic)
+                if info.node_name == node_name]
+
     def wait_service(self, client, timeout: float = 20.0) -> None:
         self.spin_until(client.service_is_ready, timeout, f'service {client.srv_name}')
 

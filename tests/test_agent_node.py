@@ -219,10 +219,11 @@ def test_ctrl_c_saves_the_checkpoint_and_exits_cleanly(ros_graph, tmp_path):
                  timeout=60, what='a first finished episode')
     # Lockstep counts every odometry message as a step: its subscription stays reliable
     # (real-time mode subscribes best-effort, tests/test_realtime_eval.py).
+    # The harness learns of the subscription by discovery, which may lag behind the agent.
     from rclpy.qos import ReliabilityPolicy
-    reliability = [i.qos_profile.reliability for i in g.node.get_subscriptions_info_by_topic(
-        'odom') if i.node_name == 'agent_node']
-    assert reliability == [ReliabilityPolicy.RELIABLE]
+    g.spin_until(lambda: bool(g.subscription_reliabilities('odom', 'agent_node')),
+                 timeout=30, what="agent_node's odom QoS")
+    assert g.subscription_reliabilities('odom', 'agent_node') == [ReliabilityPolicy.RELIABLE]
     agent.popen.send_signal(signal.SIGINT)
     code = _wait_exit(g, agent, timeout=30)
     assert code == 0, agent.log_path.read_text(errors='replace')

@@ -150,14 +150,6 @@ def start_graph(g, tmp_path, actions_by_state, odom_qos: QoSProfile = STEP_QOS,
     return agent, robot
 
 
-def agent_odom_reliability(g, node_name: str = 'agent_node') -> ReliabilityPolicy | None:
-    """Reliability of ``node_name``'s subscription to ``odom`` (None: not subscribed)."""
-    for info in g.node.get_subscriptions_info_by_topic('odom'):
-        if info.node_name == node_name:
-            return info.qos_profile.reliability
-    return None
-
-
 # -- the odometry rule, without ROS ------------------------------------------------------------
 
 def odometry(stamp_ns: int, v: float = 0.0) -> AgentOdometry:
@@ -279,8 +271,9 @@ def test_colour_events_between_control_steps_are_all_seen(ros_graph, tmp_path):
     agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT},
                                odom_qos=BEST_EFFORT_QOS)
     # (the node name of a discovered endpoint can lag behind the endpoint itself)
-    g.spin_until(lambda: agent_odom_reliability(g) is not None, what="agent_node's odom QoS")
-    assert agent_odom_reliability(g) == ReliabilityPolicy.BEST_EFFORT
+    g.spin_until(lambda: bool(g.subscription_reliabilities('odom', 'agent_node')),
+                 what="agent_node's odom QoS")
+    assert g.subscription_reliabilities('odom', 'agent_node') == [ReliabilityPolicy.BEST_EFFORT]
     robot.v = 0.2
     robot.spin_until(lambda: any(forward_from(0.2)(m) for _, m in robot.commands),
                      timeout=30, what='FORWARD in DFA state 0')
