@@ -7,6 +7,9 @@
 ``--start`` indexes the evaluation starts of :func:`crm_agent.evaluation.evaluation_starts`
 (0 = the map's fixed start, 1..100 = the random ones). One line per step: position, heading,
 speed, DFA state, the five Q-values (LEFT, FORWARD, RIGHT, BACKWARD, NOP) and the greedy action.
+``--follow-plan`` steps the planner's shortest action sequence from that start instead (the
+reference optimum, :mod:`sapientino_sim.planner`) and prints the planner's action after the
+greedy one: where the two differ and how the network values the optimal route.
 This is how docs/crm_agent.md's diagnosis of the dipping evaluations was made (a robot at rest
 whose idle actions tie with the moving ones; Q-values inflated above any possible return).
 """
@@ -33,6 +36,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--map', required=True, help='seed map name or map file')
     parser.add_argument('--start', type=int, default=0, help='evaluation start index (0 = fixed)')
     parser.add_argument('--steps', type=int, default=60)
+    parser.add_argument('--follow-plan', action='store_true',
+                        help="step the planner's shortest path instead of the greedy actions")
+    parser.add_argument('--resolution', type=float, default=0.05,
+                        help='planner position resolution, cells (with --follow-plan)')
     args = parser.parse_args(argv)
 
     checkpoint = load_checkpoint(args.checkpoint)
@@ -42,6 +49,19 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 <= args.start < x.shape[0]:
         parser.error(f'--start must be in 0..{x.shape[0] - 1}')
     pick = slice(args.start, args.start + 1)
+    planned = None
+    if args.follow_plan:
+        from sapientino_sim.dynamics import RobotState
+        from sapientino_sim.planner import plan
+
+        start_state = RobotState(float(x[args.start]), float(y[args.start]),
+                                 float(theta[args.start]), 0.0)
+        result = plan(grid, task, start_state, dyn, resolution=args.resolution)
+        if result.steps is None:
+            print('the planner finds no path from this start')
+            return 1
+        planned = [int(a) for a in result.actions]
+        print(f'planner: {result.steps} steps from this start')
     sim = VectorSim(grid, dyn, 1)
     symbol_of_code = np.append(task.symbol_index_for_colours(grid.colour_names), 0)  # -1 -> 0
     code = sim.reset(np.arange(1), x[pick], y[pick], theta[pick])
@@ -55,8 +75,14 @@ def main(argv: list[str] | None = None) -> int:
         obs = map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, checkpoint.extent)
         q = checkpoint.learner.q_values(obs, u)[0]
         action = int(q.argmax())
-        print(f'{step:4d} x={sim.x[0]:5.2f} y={sim.y[0]:5.2f} theta={sim.theta_deg[0]:4.0f} '
-              f'v={sim.v[0]:.2f} u={int(u[0])} q={np.round(q, 3)} -> {action}')
+        line = (f'{step:4d} x={sim.x[0]:5.2f} y={sim.y[0]:5.2f} theta={sim.theta_deg[0]:4.0f} '
+                f'v={sim.v[0]:.2f} u={int(u[0])} q={np.round(q, 3)} -> {action}')
+        if planned is not None:
+            if step >= len(planned):
+                break
+            line += f' plan {planned[step]}' + ('' if planned[step] == action else ' *')
+            action = planned[step]
+        print(line)
         symbol = symbol_of_code[sim.step(np.array([action]))]
         done = bool(task.terminal[u[0], symbol[0]])
         success = bool(task.success[u[0], symbol[0]])

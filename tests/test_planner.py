@@ -11,7 +11,7 @@ from automaton_monitor.task import Task
 from sapientino_sim.dynamics import Action, Dynamics, RobotState
 from sapientino_sim.maps import load_map, parse_map
 from sapientino_sim.planner import (
-    kinematic_lower_bound, plan, steps_to_cover, verify_plan)
+    clearance_of, kinematic_lower_bound, plan, steps_to_cover, verify_plan)
 
 F, R = Action.FORWARD, Action.RIGHT
 
@@ -104,3 +104,33 @@ def test_map1_easy_optimum_is_stable_across_resolutions():
 def test_bad_resolution_is_rejected():
     with pytest.raises(ValueError, match='resolution'):
         plan(row_map('  b'), Task.from_task_string('blue'), resolution=0.0)
+
+
+def corridor_map():
+    # Three rows, a wall cell above the middle row at column 2, blue at the end of the row.
+    return parse_map('|  #  |\n|    b|\n|     |\n', source='corridor', initial_cell=(1, 1))
+
+
+def test_clearance_of_measures_to_wall_squares_and_the_clamping_edges():
+    grid = corridor_map()
+    # (2, 1): 0.5 below the wall square [1.5, 2.5] x [-0.5, 0.5]; (0, 1) on the left edge;
+    # (3, 1.2): 0.86 from the wall's corner but 0.8 from the bottom edge (y = 2); (3.5, 1): 0.5
+    # from the right edge (x = 4).
+    assert clearance_of(grid, [2.0, 0.0, 3.0, 3.5], [1.0, 1.0, 1.2, 1.0]) == pytest.approx(
+        [0.5, 0.0, 0.8, 0.5])
+
+
+def test_clearance_forbids_the_path_that_passes_the_wall_too_closely():
+    grid, task = corridor_map(), Task.from_task_string('blue')
+    start = RobotState(1.0, 1.0, 0.0, 0.0)
+    # Straight along row 1 (0.5 below the wall): x must pass 3.5, 8 forward steps (the step
+    # that reaches the goal is not checked: it ends the episode).
+    assert plan(grid, task, start).steps == 8
+    assert plan(grid, task, start, clearance=0.45).steps == 8
+    # 0.55 keeps the centre below y = 1.05 past the wall: the path must bend, so it is longer,
+    # and it is still a real trajectory.
+    wide = plan(grid, task, start, clearance=0.55)
+    assert wide.steps is not None and wide.steps > 8
+    assert verify_plan(grid, task, start, wide.actions)
+    with pytest.raises(ValueError, match='clearance'):
+        plan(grid, task, start, clearance=-0.1)

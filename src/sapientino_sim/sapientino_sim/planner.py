@@ -27,6 +27,14 @@ state that is within ``res / 2`` of an already-reached one can only lose a path 
 that sub-resolution offset, so the gap shrinks with ``res``; :func:`kinematic_lower_bound`
 gives a matching lower bound (straight-line distances through the colour cells, full
 acceleration, walls ignored), so ``lower_bound <= optimum <= steps``.
+
+Clearance. ``plan(..., clearance=c)`` with ``c > 0`` answers a different question, for
+diagnosis only: the fewest steps of a path whose every state after the start (but the last,
+which ends the episode) keeps the robot's centre at least ``c`` cells from every wall cell's
+square and from the edges of the area the centre is clamped to (so it never touches a wall or
+the border). The seed optima graze
+walls: how many steps that is worth shows how much of a learner's gap to the optimum is
+precision rather than a wrong route. The yardstick is always ``c = 0`` (the simulator's rules).
 """
 
 from __future__ import annotations
@@ -91,14 +99,18 @@ def initial_dfa_state(task: TaskTables) -> int:
 
 def plan(grid: GridMap, task: TaskTables, start: RobotState | None = None,
          dyn: Dynamics | None = None, resolution: float = DEFAULT_RESOLUTION,
-         max_steps: int = 1000) -> PlanResult:
+         max_steps: int = 1000, clearance: float = 0.0) -> PlanResult:
     """Fewest steps from ``start`` (default: the map's start, heading 90, at rest) to the goal.
 
-    ``resolution`` is the key's position resolution in cells (see the module docstring).
+    ``resolution`` is the key's position resolution in cells (see the module docstring);
+    ``clearance`` > 0 keeps every later state that far from walls and the border (module
+    docstring, "Clearance"; 0 = the simulator's rules, the reference optimum).
     """
     dyn = dyn or Dynamics()
     if not resolution > 0.0 or not math.isfinite(resolution):
         raise ValueError(f'resolution must be a positive number of cells, got {resolution!r}')
+    if not 0.0 <= clearance < math.inf:
+        raise ValueError(f'clearance must be a non-negative number of cells, got {clearance!r}')
     if max_steps < 0:
         raise ValueError(f'max_steps must be >= 0, got {max_steps}')
     if start is None:
@@ -179,6 +191,8 @@ def plan(grid: GridMap, task: TaskTables, start: RobotState | None = None,
             return PlanResult(depth + 1, actions, merged == 0, lower, expanded, merged,
                               resolution)
         alive = ~terminal[uc, sym]
+        if clearance > 0.0:
+            alive &= clearance_of(grid, sim.x, sim.y) >= clearance
         un = next_state[uc, sym]
         keys = keys_of(sim.x, sim.y, sim.theta_deg, sim.v, un)
         candidates = np.flatnonzero(alive)
@@ -196,6 +210,21 @@ def plan(grid: GridMap, task: TaskTables, start: RobotState | None = None,
         layers.append((parent[keep], action[keep]))
         x, y, theta, v, u = sim.x[keep], sim.y[keep], sim.theta_deg[keep], sim.v[keep], un[keep]
     return PlanResult(None, (), merged == 0, lower, expanded, merged, resolution)
+
+
+def clearance_of(grid: GridMap, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Distance (cells) of robot centres ``(x, y)`` (map coordinates) to the nearest wall
+    cell's square or edge of the clamping area ``[0, cols - 1] x [0, rows - 1]``."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    distance = np.minimum.reduce([x, grid.cols - 1.0 - x, y, grid.rows - 1.0 - y])
+    walls = np.array([(c, r) for r in range(grid.rows) for c in range(grid.cols)
+                      if grid.is_blocked(c, r)], dtype=np.float64).reshape(-1, 2)
+    if walls.shape[0]:
+        dx = np.maximum(np.abs(x[:, None] - walls[None, :, 0]) - 0.5, 0.0)
+        dy = np.maximum(np.abs(y[:, None] - walls[None, :, 1]) - 0.5, 0.0)
+        distance = np.minimum(distance, np.sqrt(dx * dx + dy * dy).min(axis=1))
+    return distance
 
 
 def _trace(layers: list[tuple[np.ndarray, np.ndarray]], index: int) -> tuple[Action, ...]:
