@@ -8,7 +8,8 @@ agent_node, every node its own process, lockstep DDS):
    (``--rate-steps`` env steps in total, episodes of ``--max-episode-steps``); the rate is the
    agent's own count (``summary.json``: ``steps_per_s``, all robots together, from the first
    episode to the end, gradient steps included);
-2. **wall time to 95 % greedy success** on map2_easy for each N in ``--solve`` (default 1 4):
+2. **wall time to 95 % greedy success** on ``--map`` (default map2_easy, with its seed task)
+   for each N in ``--solve`` (default 1 4):
    training with random starts; the agent saves ``checkpoints/last.pt`` every
    ``--checkpoint-every`` training episodes and this script evaluates each new one with the
    issue-7 protocol (:func:`crm_agent.evaluation.evaluate`: greedy, 100 fixed random starts plus
@@ -37,8 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def launch(run_dir: Path, robots: int, episodes: int, max_steps: int, seed: int,
-           extra: list[str]) -> subprocess.Popen:
-    argv = [str(ROOT / 'run.sh'), '--robots', str(robots), '--episodes', str(episodes),
+           extra: list[str], map_name: str = 'map2_easy') -> subprocess.Popen:
+    argv = [str(ROOT / 'run.sh'), '--map', map_name, '--robots', str(robots),
+            '--episodes', str(episodes),
             '--max-episode-steps', str(max_steps), '--seed', str(seed), '--no-record',
             '--run-dir', str(run_dir), '--agent-param', 'save_buffer:=false', *extra]
     log = open(run_dir.parent / f'{run_dir.name}.log', 'w')  # noqa: SIM115 - child's output
@@ -63,7 +65,7 @@ def agent_param_args(params: list[str]) -> list[str]:
 
 
 def measure_rate(work: Path, robots: int, total_steps: int, max_steps: int, seed: int,
-                 agent_params: list[str]) -> dict:
+                 agent_params: list[str], map_name: str = 'map2_easy') -> dict:
     label = ''.join(f'_{p.replace(":=", "-")}' for p in agent_params)
     run_dir = work / f'rate_{robots}{label}'
     run_dir.mkdir(parents=True)
@@ -72,7 +74,7 @@ def measure_rate(work: Path, robots: int, total_steps: int, max_steps: int, seed
     # Fixed start, no evaluation episodes: every robot runs full-length training episodes.
     proc = launch(run_dir, robots, episodes, max_steps, seed,
                   ['--agent-param', 'eval_every:=0', '--agent-param', 'checkpoint_every:=0',
-                   *agent_param_args(agent_params)])
+                   *agent_param_args(agent_params)], map_name)
     try:
         proc.wait(timeout=900)
     finally:
@@ -101,14 +103,14 @@ def evaluate_checkpoint(path: Path, grid, dyn) -> tuple[object, object]:
 
 def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps: int,
                           seed: int, checkpoint_every: int, time_cap: float,
-                          agent_params: list[str]) -> dict:
+                          agent_params: list[str], map_name: str = 'map2_easy') -> dict:
     import torch
 
     from sapientino_sim.dynamics import Dynamics
     from sapientino_sim.maps import load_map
 
     torch.set_num_threads(1)
-    grid, dyn = load_map('map2_easy'), Dynamics()
+    grid, dyn = load_map(map_name), Dynamics()
     run_dir = work / f'solve_{robots}'
     run_dir.mkdir(parents=True)
     checkpoint = run_dir / 'checkpoints' / 'last.pt'
@@ -116,7 +118,7 @@ def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps:
     proc = launch(run_dir, robots, max_episodes, max_steps, seed, [
         '--random-start', '--agent-param', 'eval_every:=0',
         '--agent-param', f'checkpoint_every:={checkpoint_every}',
-        *agent_param_args(agent_params)])
+        *agent_param_args(agent_params)], map_name)
     seen_mtime = 0.0
     evaluations = []
     solved = None
@@ -141,7 +143,7 @@ def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps:
                 break
     finally:
         stop(proc)
-    return {'robots': robots, 'agent_params': agent_params, 'solved': solved,
+    return {'robots': robots, 'map': map_name, 'agent_params': agent_params, 'solved': solved,
             'evaluations': evaluations, 'time_cap_s': time_cap}
 
 
@@ -168,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--time-cap', type=float, default=900.0,
                         help='give up a time-to-solve run after this many s (default: 900)')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--map', default='map2_easy',
+                        help='seed map (with its seed task) of every run (default: map2_easy)')
     parser.add_argument('--work-dir', type=Path, default=None,
                         help='where the runs go (default: a temporary folder)')
     parser.add_argument('--out', type=Path, default=None, help='write the results as JSON')
@@ -177,10 +181,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f'robots_bench: runs in {work}', flush=True)
 
     rates = [measure_rate(work, n, args.rate_steps, args.max_episode_steps, args.seed,
-                          args.rate_agent_param) for n in args.rates]
+                          args.rate_agent_param, args.map) for n in args.rates]
     solves = [measure_time_to_solve(work, n, args.max_episodes, args.max_episode_steps,
                                     args.seed, args.checkpoint_every, args.time_cap,
-                                    args.solve_agent_param)
+                                    args.solve_agent_param, args.map)
               for n in args.solve]
 
     print('\n| robots | agent parameters | env steps | agent wall (s) | env steps/s (all robots) |')
