@@ -9,7 +9,7 @@ the headless rate, and episodes to 95 % greedy success on map2_easy. Not a test.
    summary gives steps/s (env steps / wall time of the training phase).
 2. Headless: the same DQN configuration (the defaults, 2 updates per env step) with 1 and 8
    robots, 8 robots at 1 update per step, and ``--robots`` robots at 1 update per
-   ``robots / 4`` env steps.
+   ``--fast-train-every`` env steps (default ``robots / 4``), batch ``--fast-batch-size``.
 3. Episodes to solved: headless training on map2_easy for ``--seeds`` seeds, greedy
    evaluation (100 random starts + fixed start) every 10 episodes; first evaluation >= 95 %.
 Results are printed as a Markdown table (paste into docs/crm_agent.md).
@@ -102,6 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--ros-steps', type=int, default=2000)
     parser.add_argument('--headless-steps', type=int, default=20000)
     parser.add_argument('--robots', type=int, default=32, help='fast-path robots')
+    parser.add_argument('--fast-train-every', type=int, default=0,
+                        help='env steps per update of the fast-path row (default: robots / 4)')
+    parser.add_argument('--fast-batch-size', type=int, default=128,
+                        help='minibatch of the fast-path row (default: 128, as the defaults)')
     parser.add_argument('--seeds', type=int, default=3)
     parser.add_argument('--episodes', type=int, default=100)
     parser.add_argument('--skip-ros', action='store_true')
@@ -112,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     config = DQNConfig()   # the defaults of every path: 2 updates / step
     one = DQNConfig(gradient_steps=1)
-    fast = DQNConfig(gradient_steps=1, train_every=max(1, args.robots // 4))
+    fast = DQNConfig(gradient_steps=1, batch_size=args.fast_batch_size,
+                     train_every=args.fast_train_every or max(1, args.robots // 4))
     lines = [f'# agent_bench ({time.strftime("%Y-%m-%d %H:%M")}, {os.cpu_count()} CPUs)', '',
              '| path | CRM | robots | DQN schedule | env steps/s |', '|---|---|---|---|---|']
     with tempfile.TemporaryDirectory() as tmp:
@@ -130,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
                                    (8, config, '2 updates / step (defaults)'),
                                    (8, one, '1 update / step'),
                                    (args.robots, fast,
-                                    f'1 update / {fast.train_every} steps')):
+                                    f'1 update / {fast.train_every} steps, batch '
+                                    f'{fast.batch_size}')):
             r = headless_rate(args.headless_steps, robots, True, cfg)
             print(f'headless, {robots} robots, {label}: {r}', flush=True)
             lines.append(f'| headless | on | {robots} | {label} | {r["steps_per_s"]:.0f} |')
