@@ -67,3 +67,34 @@ def test_dfa_wrapper_matches_the_task_step_by_step():
             break
     assert truncated or terminated
     assert truncated == (not terminated and t == 39)
+
+
+def test_greedy_trace_follows_the_planner_to_the_goal(tmp_path):
+    from crm_agent.dqn import DQNConfig
+    from crm_agent.headless_trainer import TrainerOptions, train
+
+    # Any checkpoint will do: --follow-plan steps the planner's actions whatever the network.
+    train(TrainerOptions(map='map1_easy', episodes=1, robots=1, max_episode_steps=10,
+                         eval_every=0, eval_starts=1, run_dir=str(tmp_path / 'run'),
+                         tensorboard=False, quiet=True), DQNConfig(learning_starts=0))
+    checkpoint = tmp_path / 'run' / 'checkpoints' / 'last.pt'
+    proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'greedy_trace.py'),
+                           str(checkpoint), '--map', 'map1_easy', '--follow-plan',
+                           '--resolution', '0.1'], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.strip().splitlines()
+    assert lines[0] == 'planner: 16 steps from this start'
+    steps = [line for line in lines if ' plan ' in line]
+    assert len(steps) == 16
+    assert lines[-1] == 'episode over after 16 steps: goal'
+
+
+def test_clearance_optima_prints_a_row_per_map():
+    proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'clearance_optima.py'),
+                           '--maps', 'map1_easy', '--clearances', '0,0.3', '--resolution',
+                           '0.1'], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.strip().splitlines()
+    assert lines[0].startswith('| map | clearance 0 | clearance 0.3 |')
+    assert lines[2].startswith('| map1_easy | 16 | 16 |')
