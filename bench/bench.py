@@ -55,6 +55,8 @@ class Job:
     eval_starts: int
     max_episode_steps: int
     out: str
+    dqn: tuple = ()
+    """DQNConfig overrides of our runs as (field, value) pairs (``--dqn``; SB3 ignores them)"""
 
     @property
     def name(self) -> str:
@@ -93,7 +95,7 @@ def run_job(job: Job) -> dict:
             max_episode_steps=job.max_episode_steps, eval_every=job.eval_every,
             eval_starts=job.eval_starts, run_dir=str(Path(job.out) / 'runs' / job.name),
             tensorboard=False, quiet=True)
-        config = DQNConfig()
+        config = DQNConfig.from_dict(dict(job.dqn))
         result = train(options, config).to_dict()
         result['hyperparameters'] = config.to_dict()
     record = {'map': job.map, 'config': job.config, 'seed': job.seed, 'task': task_string,
@@ -162,7 +164,34 @@ def build_parser() -> argparse.ArgumentParser:
                         help='keep runs whose JSON exists in --out/runs')
     parser.add_argument('--report-only', action='store_true',
                         help='train nothing: tables and curves from the runs in --out')
+    parser.add_argument('--dqn', action='append', default=[], metavar='FIELD=VALUE',
+                        help='a DQNConfig field of our runs other than its default, e.g. '
+                             'epsilon_end=0.15 (repeatable; stored in each run\'s JSON)')
     return parser
+
+
+def parse_dqn_overrides(items: list[str]) -> tuple:
+    """``['epsilon_end=0.15']`` -> ``(('epsilon_end', 0.15),)``; ValueError names a bad item."""
+    from crm_agent.dqn import DQNConfig
+
+    pairs = []
+    for item in items:
+        name, sep, value = item.partition('=')
+        if not sep or not name.strip():
+            raise ValueError(f'--dqn {item!r}: expected FIELD=VALUE')
+        pairs.append((name.strip(), value.strip()))
+    config = DQNConfig.from_dict(dict(pairs))  # unknown fields and bad values raise here
+    return tuple((name, getattr(config, name)) for name, _ in pairs)
+
+
+def kept_run_matches(job: Job) -> bool:
+    """Whether an existing run file was made with this job's DQN configuration."""
+    from crm_agent.dqn import DQNConfig
+
+    if job.config == 'sb3':
+        return True
+    stored = json.loads(job.path.read_text()).get('hyperparameters')
+    return stored is None or stored == DQNConfig.from_dict(dict(job.dqn)).to_dict()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -184,6 +213,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 1 or args.workers < 1:
         print('bench: --seeds and --workers must be >= 1', file=sys.stderr)
         return 2
+    try:
+        dqn = parse_dqn_overrides(args.dqn)
+    except ValueError as err:
+        print(f'bench: {err}', file=sys.stderr)
+        return 2
     if args.quick:
         maps, seeds = maps[:1], 1  # the first map of --maps (default map1_easy)
         episodes = {m: 10 for m in maps}
@@ -200,9 +234,16 @@ def main(argv: list[str] | None = None) -> int:
 
     optima = planner_optima(maps, out, resolution)
     jobs = [Job(m, c, s, sb3_episodes[m] if c == 'sb3' else episodes[m], eval_every,
-                eval_starts, max_steps, str(out))
+                eval_starts, max_steps, str(out), dqn)
             for c in configs for m in maps for s in range(seeds)]  # ours first: SB3 is slowest
     if not args.report_only:
+        if args.resume:
+            stale = [str(j.path) for j in jobs if j.path.is_file() and not kept_run_matches(j)]
+            if stale:
+                print(f'bench: --resume: {stale[0]} (and {len(stale) - 1} more) was trained '
+                      'with other DQN hyperparameters than this command\'s (--dqn): use '
+                      'another --out', file=sys.stderr)
+                return 2
         todo = [j for j in jobs if not (args.resume and j.path.is_file())]
         print(f'bench: {len(todo)} runs ({len(jobs) - len(todo)} kept) into {out}', flush=True)
         if args.workers == 1:

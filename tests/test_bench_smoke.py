@@ -98,3 +98,25 @@ def test_clearance_optima_prints_a_row_per_map():
     lines = proc.stdout.strip().splitlines()
     assert lines[0].startswith('| map | clearance 0 | clearance 0.3 |')
     assert lines[2].startswith('| map1_easy | 16 | 16 |')
+
+
+def test_bench_dqn_overrides_reach_our_runs_and_guard_resume(tmp_path):
+    out = tmp_path / 'bench'
+    env = {**os.environ, 'OMP_NUM_THREADS': '1'}
+    command = [sys.executable, str(ROOT / 'bench' / 'bench.py'), '--quick', '--configs', 'crm',
+               '--out', str(out)]
+    proc = subprocess.run([*command, '--dqn', 'epsilon_end=0.2', '--dqn', 'hidden=8'],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    record = json.loads((out / 'runs' / 'map1_easy_crm_s0.json').read_text())
+    assert record['hyperparameters']['epsilon_end'] == 0.2
+    assert record['hyperparameters']['hidden'] == 8
+    # Resuming with other hyperparameters would mix two configurations in one table.
+    proc = subprocess.run([*command, '--resume'], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2
+    assert 'other DQN hyperparameters' in proc.stderr
+    proc = subprocess.run([*command, '--dqn', 'epsilon_ned=0.2'], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert 'epsilon_ned' in proc.stderr
