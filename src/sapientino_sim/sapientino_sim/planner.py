@@ -32,9 +32,9 @@ Clearance. ``plan(..., clearance=c)`` with ``c > 0`` answers a different questio
 diagnosis only: the fewest steps of a path whose every state after the start (but the last,
 which ends the episode) keeps the robot's centre at least ``c`` cells from every wall cell's
 square and from the edges of the area the centre is clamped to (so it never touches a wall or
-the border). The seed optima graze
-walls: how many steps that is worth shows how much of a learner's gap to the optimum is
-precision rather than a wrong route. The yardstick is always ``c = 0`` (the simulator's rules).
+the border). How many steps an optimum gains by grazing walls shows how much of a learner's
+gap to it is precision rather than a longer route (``bench/clearance_optima.py``). The
+yardstick is always ``c = 0`` (the simulator's rules).
 """
 
 from __future__ import annotations
