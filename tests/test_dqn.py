@@ -174,16 +174,17 @@ def test_bad_hyperparameters_are_named():
         DQNConfig.from_dict({'lr': 0.1})
 
 
-@pytest.mark.parametrize('fused_adam, advantage_learning, idle_penalty',
-                         [(True, 0.0, 0.0), (False, 0.0, 0.0), (True, 0.8, 0.0),
-                          (True, 0.2, 0.05)])
+@pytest.mark.parametrize('fused_adam, advantage_learning, idle_penalty, idle_tolerance',
+                         [(True, 0.0, 0.0, 0.0), (False, 0.0, 0.0, 0.0), (True, 0.8, 0.0, 0.0),
+                          (True, 0.2, 0.05, 0.0), (True, 0.2, 0.05, 0.01)])
 def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
                                                                    advantage_learning,
-                                                                   idle_penalty):
+                                                                   idle_penalty,
+                                                                   idle_tolerance):
     """The learner's fast numpy path is the torch update, clipping, Adam and Polyak step
     (Adam as torch's fused kernel on the flat buffers, or the numpy fallback), with and
     without the advantage-learning target and the idle penalty (a third of each batch
-    changed nothing)."""
+    changed nothing; with a tolerance, a sixth changed by noise below it)."""
     import copy
 
     from crm_agent.dqn import NumpyDQN
@@ -191,7 +192,8 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
     rng = np.random.default_rng(0)
     torch.manual_seed(0)
     config = DQNConfig(hidden=8, max_grad_norm=0.5, tau=0.1, learning_rate=1e-2, gamma=0.9,
-                       advantage_learning=advantage_learning, idle_penalty=idle_penalty)
+                       advantage_learning=advantage_learning, idle_penalty=idle_penalty,
+                       idle_tolerance=idle_tolerance)
     ref = GatedExpertQNetwork(6, 4, 5, 8)
     ref_target = copy.deepcopy(ref)
     net, net_target = copy.deepcopy(ref), copy.deepcopy(ref)
@@ -210,6 +212,10 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
         idle = np.arange(size) % 3 == 0
         batch.next_obs[idle] = batch.obs[idle]
         batch.next_dfa_state[idle] = batch.dfa_state[idle]
+        if idle_tolerance:
+            noisy = np.arange(size) % 6 == 0
+            batch.next_obs[noisy] += rng.uniform(-0.5, 0.5, (int(noisy.sum()), 6)).astype(
+                np.float32) * idle_tolerance
         want = update(ref, ref_target, ref_optim,
                       Batch(*(torch.from_numpy(np.asarray(a)) for a in batch)), config)
         update_target(ref, ref_target, config.tau)
@@ -292,3 +298,25 @@ def test_idle_penalty_lowers_only_the_targets_of_experiences_that_changed_nothin
     torch.testing.assert_close(penalised - plain, torch.tensor([-0.05, 0.0, 0.0, -0.05]))
     with pytest.raises(ValueError, match='idle_penalty'):
         DQNConfig(idle_penalty=-0.1).validate()
+
+
+def test_idle_tolerance_counts_odometry_noise_below_it_as_idle():
+    """A real robot at rest reports slightly different features every step: with a
+    tolerance the penalty still fires for changes up to it, and not for a real move."""
+    from crm_agent.dqn import td_target
+
+    torch.manual_seed(3)
+    net = GatedExpertQNetwork(6, 2, 5, 4)
+    obs = torch.randn(3, 6)
+    nxt = obs.clone()
+    nxt[0] += 0.004                              # noise at rest
+    nxt[1, 0] += 0.05                            # a move
+    u = torch.tensor([0, 0, 1])
+    batch = Batch(obs, u, torch.tensor([4, 1, 4]), torch.zeros(3), nxt, u, torch.zeros(3))
+    plain = td_target(net, net, batch, DQNConfig(idle_penalty=0.0))
+    exact = td_target(net, net, batch, DQNConfig(idle_penalty=0.05))
+    tolerant = td_target(net, net, batch, DQNConfig(idle_penalty=0.05, idle_tolerance=0.01))
+    torch.testing.assert_close(exact - plain, torch.tensor([0.0, 0.0, -0.05]))
+    torch.testing.assert_close(tolerant - plain, torch.tensor([-0.05, 0.0, -0.05]))
+    with pytest.raises(ValueError, match='idle_tolerance'):
+        DQNConfig(idle_tolerance=-0.01).validate()

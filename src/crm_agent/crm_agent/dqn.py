@@ -65,6 +65,10 @@ class DQNConfig:
     """subtracted from the target of an experience that changed nothing (next features and
     DFA state equal to the current ones, e.g. NOP at rest); an optimal policy never idles, so
     it keeps the optimal policy and widens the idle actions' gap beyond one step's worth"""
+    idle_tolerance: float = 0.0
+    """largest change of any feature that still counts as "changed nothing" for the idle
+    penalty (0 = exact equality, what the simulator gives; set it above the odometry noise of
+    a real robot, e.g. 0.01, or the penalty never fires there)"""
     huber_delta: float = 1.0
     """Huber loss threshold: quadratic below it, linear above"""
     max_grad_norm: float = 10.0
@@ -90,6 +94,7 @@ class DQNConfig:
             ('tau', 0.0 < self.tau <= 1.0), ('huber_delta', self.huber_delta > 0),
             ('advantage_learning', 0.0 <= self.advantage_learning < 1.0),
             ('idle_penalty', self.idle_penalty >= 0.0),
+            ('idle_tolerance', self.idle_tolerance >= 0.0),
             ('max_grad_norm', self.max_grad_norm >= 0),
             ('epsilon_start', 0.0 <= self.epsilon_start <= 1.0),
             ('epsilon_end', 0.0 <= self.epsilon_end <= 1.0),
@@ -201,8 +206,8 @@ def td_target(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork, batch
             gap = here.max(dim=1).values - here.gather(1, batch.action[:, None]).squeeze(1)
             target = target - config.advantage_learning * gap
         if config.idle_penalty:
-            idle = ((batch.next_obs == batch.obs).all(dim=1)
-                    & (batch.next_dfa_state == batch.dfa_state))
+            still = (batch.next_obs - batch.obs).abs() <= config.idle_tolerance
+            idle = still.all(dim=1) & (batch.next_dfa_state == batch.dfa_state)
             target = target - config.idle_penalty * idle.to(target.dtype)
         return target
 
@@ -338,8 +343,8 @@ class NumpyDQN:
             target = target - config.advantage_learning * (
                 here.max(axis=1) - here[rows, batch.action])
         if config.idle_penalty:
-            idle = ((batch.next_obs == batch.obs).all(axis=1)
-                    & (batch.next_dfa_state == batch.dfa_state))
+            still = np.abs(batch.next_obs - batch.obs) <= np.float32(config.idle_tolerance)
+            idle = still.all(axis=1) & (batch.next_dfa_state == batch.dfa_state)
             target = target - np.float32(config.idle_penalty) * idle
         q, cache = numpy_forward(self.q, batch.obs, batch.dfa_state)
         q_taken = q[rows, batch.action]
