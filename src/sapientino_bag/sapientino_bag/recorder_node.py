@@ -240,10 +240,12 @@ def main(args=None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:
+    except (RuntimeError, SystemError) as error:
         # On SIGINT rclpy's signal handler shuts the context down; a take already under way
-        # then fails with a RuntimeError instead of ExternalShutdownException.
-        if rclpy.ok():
+        # then fails with a RuntimeError instead of ExternalShutdownException, or with a
+        # SystemError caused by the KeyboardInterrupt when it lands in a message constructor
+        # that rclpy's C++ take called.
+        if rclpy.ok() and not isinstance(error.__cause__, KeyboardInterrupt):
             raise
         pass
     except (BagError, ValueError) as exc:
