@@ -191,7 +191,13 @@ def kept_run_matches(job: Job) -> bool:
     if job.config == 'sb3':
         return True
     stored = json.loads(job.path.read_text()).get('hyperparameters')
-    return stored is None or stored == DQNConfig.from_dict(dict(job.dqn)).to_dict()
+    if stored is None:
+        return True
+    try:  # a field added since the run was made counts at its default
+        stored_config = DQNConfig.from_dict(stored)
+    except ValueError:
+        return False
+    return stored_config.to_dict() == DQNConfig.from_dict(dict(job.dqn)).to_dict()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -116,6 +116,14 @@ def test_bench_dqn_overrides_reach_our_runs_and_guard_resume(tmp_path):
                           text=True, timeout=120)
     assert proc.returncode == 2
     assert 'other DQN hyperparameters' in proc.stderr
+    # A run made before a field existed (not in its JSON) counts that field at its default.
+    path = out / 'runs' / 'map1_easy_crm_s0.json'
+    del record['hyperparameters']['idle_tolerance']
+    path.write_text(json.dumps(record))
+    proc = subprocess.run([*command, '--resume', '--dqn', 'epsilon_end=0.2', '--dqn', 'hidden=8'],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert 'bench: 0 runs (1 kept)' in proc.stdout
     proc = subprocess.run([*command, '--dqn', 'epsilon_ned=0.2'], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
