@@ -10,6 +10,9 @@ speed, DFA state, the five Q-values (LEFT, FORWARD, RIGHT, BACKWARD, NOP) and th
 ``--follow-plan`` steps the planner's shortest action sequence from that start instead (the
 reference optimum, :mod:`sapientino_sim.planner`) and prints the planner's action after the
 greedy one: where the two differ and how the network values the optimal route.
+``--failures`` runs every evaluation start instead and lists the greedy episodes that fail,
+with how many of them end *dithering*: the last 10 steps at rest on one spot, turning LEFT
+and RIGHT only (the time-out that the idle penalty does not see, since the heading changes).
 This is how docs/crm_agent.md's diagnosis of the dipping evaluations was made (a robot at rest
 whose idle actions tie with the moving ones; Q-values inflated above any possible return).
 """
@@ -40,12 +43,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="step the planner's shortest path instead of the greedy actions")
     parser.add_argument('--resolution', type=float, default=0.05,
                         help='planner position resolution, cells (with --follow-plan)')
+    parser.add_argument('--failures', action='store_true',
+                        help='list the failing evaluation starts and how many end dithering')
     args = parser.parse_args(argv)
 
     checkpoint = load_checkpoint(args.checkpoint)
     task = Task.from_description(checkpoint.dfa_description)
     grid, dyn = load_map(args.map), Dynamics()
     x, y, theta = evaluation_starts(grid, dyn)
+    if args.failures:
+        return report_failures(checkpoint, task, grid, dyn, x, y, theta)
     if not 0 <= args.start < x.shape[0]:
         parser.error(f'--start must be in 0..{x.shape[0] - 1}')
     pick = slice(args.start, args.start + 1)
@@ -90,6 +97,47 @@ def main(argv: list[str] | None = None) -> int:
         if done:
             print(f'episode over after {step + 1} steps: {"goal" if success else "failure"}')
             break
+    return 0
+
+
+def report_failures(checkpoint, task, grid, dyn, x, y, theta, max_steps: int = 500,
+                    tail: int = 10) -> int:
+    """Every evaluation start at once; print the failing ones and classify their ends."""
+    from crm_agent.features import map_state_features
+    from sapientino_sim.vector_sim import VectorSim
+
+    n = x.shape[0]
+    sim = VectorSim(grid, dyn, n)
+    symbol_of_code = np.append(task.symbol_index_for_colours(grid.colour_names), 0)
+    code = sim.reset(np.arange(n), x, y, theta)
+    start = (np.full(n, task.initial), symbol_of_code[code])
+    u = task.next_state[start].copy()
+    done, success = task.terminal[start].copy(), task.success[start].copy()
+    history = np.zeros((max_steps, n, 5))  # x, y, v, dfa state, action of every step
+    steps = np.zeros(n, dtype=np.int64)
+    for step in range(max_steps):
+        if done.all():
+            break
+        obs = map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, checkpoint.extent)
+        action = checkpoint.learner.q_values(obs, u).argmax(axis=1)
+        symbol = symbol_of_code[sim.step(np.where(done, 4, action))]
+        active = ~done
+        history[step] = np.stack([sim.x, sim.y, sim.v, u, action], axis=1)
+        steps[active] += 1
+        success[active] = task.success[u[active], symbol[active]]
+        done[active] = task.terminal[u[active], symbol[active]]
+        u = np.where(active, task.next_state[u, symbol], u)
+    failed = np.flatnonzero(~success.astype(bool))
+    dithering, states = 0, set()
+    for i in failed:
+        last = history[max(steps[i] - tail, 0):steps[i], i]
+        states.add(int(last[-1, 3]))
+        at_rest_on_one_spot = (last[:, 2] == 0).all() and len({(a, b) for a, b in last[:, :2]}) == 1
+        if at_rest_on_one_spot and set(last[:, 4].astype(int)) == {0, 2}:
+            dithering += 1
+    print(f'failing starts: {failed.tolist()} ({failed.size} of {n}; 0 = the fixed start)')
+    print(f'dithering (last {tail} steps at rest on one spot, LEFT/RIGHT only): {dithering} of '
+          f'{failed.size}; DFA states at the end: {sorted(states)}')
     return 0
 
 

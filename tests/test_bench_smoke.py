@@ -88,6 +88,16 @@ def test_greedy_trace_follows_the_planner_to_the_goal(tmp_path):
     steps = [line for line in lines if ' plan ' in line]
     assert len(steps) == 16
     assert lines[-1] == 'episode over after 16 steps: goal'
+    # --failures: the same checkpoint (one training episode) fails most evaluation starts.
+    proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'greedy_trace.py'),
+                           str(checkpoint), '--map', 'map1_easy', '--failures'], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    listed, summary = proc.stdout.strip().splitlines()
+    failed = json.loads(listed.split(': ', 1)[1].split(' (')[0])
+    assert f'({len(failed)} of 101;' in listed and len(failed) > 50
+    dithering = int(summary.split(': ')[1].split(' of ')[0])
+    assert 0 <= dithering <= len(failed) and summary.endswith('DFA states at the end: [0]')
 
 
 def test_clearance_optima_prints_a_row_per_map():
