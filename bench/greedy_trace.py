@@ -103,31 +103,17 @@ def main(argv: list[str] | None = None) -> int:
 def report_failures(checkpoint, task, grid, dyn, x, y, theta, max_steps: int = 500,
                     tail: int = 10) -> int:
     """Every evaluation start at once; print the failing ones and classify their ends."""
-    from crm_agent.features import map_state_features
-    from sapientino_sim.vector_sim import VectorSim
+    from crm_agent.evaluation import rollouts
 
     n = x.shape[0]
-    sim = VectorSim(grid, dyn, n)
-    symbol_of_code = np.append(task.symbol_index_for_colours(grid.colour_names), 0)
-    code = sim.reset(np.arange(n), x, y, theta)
-    start = (np.full(n, task.initial), symbol_of_code[code])
-    u = task.next_state[start].copy()
-    done, success = task.terminal[start].copy(), task.success[start].copy()
     history = np.zeros((max_steps, n, 5))  # x, y, v, dfa state, action of every step
-    steps = np.zeros(n, dtype=np.int64)
-    for step in range(max_steps):
-        if done.all():
-            break
-        obs = map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, checkpoint.extent)
-        action = checkpoint.learner.q_values(obs, u).argmax(axis=1)
-        symbol = symbol_of_code[sim.step(np.where(done, 4, action))]
-        active = ~done
+
+    def record(step, sim, u, action, active):
         history[step] = np.stack([sim.x, sim.y, sim.v, u, action], axis=1)
-        steps[active] += 1
-        success[active] = task.success[u[active], symbol[active]]
-        done[active] = task.terminal[u[active], symbol[active]]
-        u = np.where(active, task.next_state[u, symbol], u)
-    failed = np.flatnonzero(~success.astype(bool))
+
+    success, steps = rollouts(lambda obs, u: checkpoint.learner.q_values(obs, u).argmax(axis=1),
+                              grid, task, x, y, theta, dyn, max_steps, record)
+    failed = np.flatnonzero(~success)
     dithering, states = 0, set()
     for i in failed:
         last = history[max(steps[i] - tail, 0):steps[i], i]

@@ -12,7 +12,7 @@ start (initial cell, heading 90). All episodes run at once on a :class:`VectorSi
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -59,18 +59,26 @@ def evaluation_starts(grid, dyn, n_random: int = 100, eval_seed: int = EVAL_SEED
             np.concatenate([[90.0], theta]))
 
 
-def evaluate(policy: Policy, grid, task, dyn=None, n_random: int = 100,
-             eval_seed: int = EVAL_SEED, max_steps: int = 500) -> EvalResult:
-    """Run the greedy ``policy`` from every evaluation start until goal, failure or time limit.
+class Rollouts(NamedTuple):
+    """Per-episode outcome of :func:`rollouts` (arrays over the starts)."""
 
-    ``task`` is an ``automaton_monitor.task.Task`` (its numpy tables); ``grid`` a ``GridMap``.
-    """
+    success: np.ndarray  # bool [n]
+    length: np.ndarray   # int64 [n]: steps taken; a failed episode counts its full length
+
+
+StepHook = Callable[[int, object, np.ndarray, np.ndarray, np.ndarray], None]
+"""(step, sim after the step, dfa_state before it, actions, active mask) -> None."""
+
+
+def rollouts(policy: Policy, grid, task, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
+             dyn=None, max_steps: int = 500, on_step: StepHook | None = None) -> Rollouts:
+    """Greedy episodes of ``policy`` from the starts ``(x, y, theta)``, all at once, until goal,
+    failure or ``max_steps``; ``on_step`` sees every step (diagnostics)."""
     from sapientino_sim.dynamics import Dynamics
     from sapientino_sim.vector_sim import VectorSim
 
     dyn = dyn or Dynamics()
     extent = Extent(grid.cols, grid.rows, dyn.v_max)
-    x, y, theta = evaluation_starts(grid, dyn, n_random, eval_seed)
     n = x.shape[0]
     sim = VectorSim(grid, dyn, n)
     symbol_of_code = np.append(task.symbol_index_for_colours(grid.colour_names), 0)  # -1 -> 0
@@ -81,7 +89,7 @@ def evaluate(policy: Policy, grid, task, dyn=None, n_random: int = 100,
     done = task.terminal[start].copy()
     success = task.success[start].copy()
     length = np.zeros(n, dtype=np.int64)
-    for _ in range(max_steps):
+    for step in range(max_steps):
         if done.all():
             break
         obs = map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, extent)
@@ -89,14 +97,29 @@ def evaluate(policy: Policy, grid, task, dyn=None, n_random: int = 100,
         # Finished robots keep being stepped (cheaper than compacting) but are not counted.
         symbol = symbol_of_code[sim.step(np.where(done, 4, actions))]
         active = ~done
+        if on_step is not None:
+            on_step(step, sim, u, actions, active)
         length[active] += 1
         success[active] = task.success[u[active], symbol[active]]
         done[active] = task.terminal[u[active], symbol[active]]
         u = np.where(active, task.next_state[u, symbol], u)
-    ok = success.astype(bool)
+    return Rollouts(success.astype(bool), length)
+
+
+def evaluate(policy: Policy, grid, task, dyn=None, n_random: int = 100,
+             eval_seed: int = EVAL_SEED, max_steps: int = 500) -> EvalResult:
+    """Run the greedy ``policy`` from every evaluation start until goal, failure or time limit.
+
+    ``task`` is an ``automaton_monitor.task.Task`` (its numpy tables); ``grid`` a ``GridMap``.
+    """
+    from sapientino_sim.dynamics import Dynamics
+
+    dyn = dyn or Dynamics()
+    x, y, theta = evaluation_starts(grid, dyn, n_random, eval_seed)
+    n = x.shape[0]
+    ok, length = rollouts(policy, grid, task, x, y, theta, dyn, max_steps)
     return EvalResult(
         success_rate=float(ok.mean()), random_success_rate=float(ok[1:].mean()) if n > 1 else
         float(ok[0]), mean_length=float(length.mean()),
         mean_success_length=float(length[ok].mean()) if ok.any() else float('nan'),
         fixed_start_success=bool(ok[0]), fixed_start_length=int(length[0]), episodes=n)
-
