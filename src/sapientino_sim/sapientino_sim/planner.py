@@ -129,6 +129,7 @@ def plan(grid: GridMap, task: TaskTables, start: RobotState | None = None,
         raise ValueError(f'resolution {resolution} on a {grid.cols} x {grid.rows} map with '
                          f'{n_u} DFA states needs {n_keys} keys (> {_MAX_KEYS}): coarsen it')
     lower = kinematic_lower_bound(grid, task, start, dyn)
+    walls = wall_cells(grid) if clearance > 0.0 else None  # once, not per BFS layer
 
     # Colour code (-1 = none, else index into grid.colour_names) -> task symbol index.
     symbol_of_code = np.array([0] + [task.symbol_index(name) for name in grid.colour_names],
@@ -192,7 +193,7 @@ def plan(grid: GridMap, task: TaskTables, start: RobotState | None = None,
                               resolution)
         alive = ~terminal[uc, sym]
         if clearance > 0.0:
-            alive &= clearance_of(grid, sim.x, sim.y) >= clearance
+            alive &= clearance_of(grid, sim.x, sim.y, walls) >= clearance
         un = next_state[uc, sym]
         keys = keys_of(sim.x, sim.y, sim.theta_deg, sim.v, un)
         candidates = np.flatnonzero(alive)
@@ -212,14 +213,21 @@ def plan(grid: GridMap, task: TaskTables, start: RobotState | None = None,
     return PlanResult(None, (), merged == 0, lower, expanded, merged, resolution)
 
 
-def clearance_of(grid: GridMap, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def wall_cells(grid: GridMap) -> np.ndarray:
+    """(column, row) of every wall cell, float64 ``[K, 2]``."""
+    return np.array([(c, r) for r in range(grid.rows) for c in range(grid.cols)
+                     if grid.is_blocked(c, r)], dtype=np.float64).reshape(-1, 2)
+
+
+def clearance_of(grid: GridMap, x: np.ndarray, y: np.ndarray,
+                 walls: np.ndarray | None = None) -> np.ndarray:
     """Distance (cells) of robot centres ``(x, y)`` (map coordinates) to the nearest wall
-    cell's square or edge of the clamping area ``[0, cols - 1] x [0, rows - 1]``."""
+    cell's square or edge of the clamping area ``[0, cols - 1] x [0, rows - 1]``
+    (``walls``: :func:`wall_cells` of ``grid``, computed here when not given)."""
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     distance = np.minimum.reduce([x, grid.cols - 1.0 - x, y, grid.rows - 1.0 - y])
-    walls = np.array([(c, r) for r in range(grid.rows) for c in range(grid.cols)
-                      if grid.is_blocked(c, r)], dtype=np.float64).reshape(-1, 2)
+    walls = wall_cells(grid) if walls is None else walls
     if walls.shape[0]:
         dx = np.maximum(np.abs(x[:, None] - walls[None, :, 0]) - 0.5, 0.0)
         dy = np.maximum(np.abs(y[:, None] - walls[None, :, 1]) - 0.5, 0.0)
