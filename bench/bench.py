@@ -193,8 +193,8 @@ def kept_run_matches(job: Job) -> bool:
     stored = json.loads(job.path.read_text()).get('hyperparameters')
     if stored is None:
         return True
-    try:  # a field added since the run was made counts at its default
-        stored_config = DQNConfig.from_dict(stored)
+    try:  # a field added since the run was made counts as what the run did (from_stored)
+        stored_config = DQNConfig.from_stored(stored)
     except ValueError:
         return False
     return stored_config.to_dict() == DQNConfig.from_dict(dict(job.dqn)).to_dict()

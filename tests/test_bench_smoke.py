@@ -134,6 +134,14 @@ def test_bench_dqn_overrides_reach_our_runs_and_guard_resume(tmp_path):
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert 'bench: 0 runs (1 kept)' in proc.stdout
+    # ... except a field whose default changed what the learner does: a run made before
+    # bounded bootstrapping existed ran without it, so it is not this configuration.
+    del record['hyperparameters']['bound_bootstrap']
+    path.write_text(json.dumps(record))
+    proc = subprocess.run([*command, '--resume', '--dqn', 'epsilon_end=0.2', '--dqn', 'hidden=8'],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert 'other DQN hyperparameters' in proc.stderr
     proc = subprocess.run([*command, '--dqn', 'epsilon_ned=0.2'], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2

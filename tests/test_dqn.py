@@ -174,17 +174,19 @@ def test_bad_hyperparameters_are_named():
         DQNConfig.from_dict({'lr': 0.1})
 
 
-@pytest.mark.parametrize('fused_adam, advantage_learning, idle_penalty, idle_tolerance',
-                         [(True, 0.0, 0.0, 0.0), (False, 0.0, 0.0, 0.0), (True, 0.8, 0.0, 0.0),
-                          (True, 0.2, 0.05, 0.0), (True, 0.2, 0.05, 0.01)])
+@pytest.mark.parametrize('fused_adam, advantage_learning, idle_penalty, idle_tolerance, bounded',
+                         [(True, 0.0, 0.0, 0.0, False), (False, 0.0, 0.0, 0.0, False),
+                          (True, 0.8, 0.0, 0.0, False), (True, 0.2, 0.05, 0.0, False),
+                          (True, 0.2, 0.05, 0.01, False), (True, 0.2, 0.05, 0.0, True)])
 def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
                                                                    advantage_learning,
                                                                    idle_penalty,
-                                                                   idle_tolerance):
+                                                                   idle_tolerance, bounded):
     """The learner's fast numpy path is the torch update, clipping, Adam and Polyak step
     (Adam as torch's fused kernel on the flat buffers, or the numpy fallback), with and
     without the advantage-learning target and the idle penalty (a third of each batch
-    changed nothing; with a tolerance, a sixth changed by noise below it)."""
+    changed nothing; with a tolerance, a sixth changed by noise below it), and with the
+    bootstrapped value clipped to per-DFA-state return bounds (tight enough to bind)."""
     import copy
 
     from crm_agent.dqn import NumpyDQN
@@ -200,6 +202,12 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
     ref_optim = torch.optim.Adam(ref.parameters(), lr=config.learning_rate)
     optim = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
     fast = NumpyDQN(net, net_target, optim, config)
+    bounds = None
+    if bounded:
+        low, high = np.array([-0.3, -0.1, -0.2, 0.0], np.float32), np.array(
+            [0.1, 0.2, 0.05, 0.0], np.float32)
+        fast.bounds = (low, high)
+        bounds = (torch.from_numpy(low), torch.from_numpy(high))
     if not fused_adam:
         fast._fused = None
     for _ in range(6):
@@ -217,7 +225,7 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
             batch.next_obs[noisy] += rng.uniform(-0.5, 0.5, (int(noisy.sum()), 6)).astype(
                 np.float32) * idle_tolerance
         want = update(ref, ref_target, ref_optim,
-                      Batch(*(torch.from_numpy(np.asarray(a)) for a in batch)), config)
+                      Batch(*(torch.from_numpy(np.asarray(a)) for a in batch)), config, bounds)
         update_target(ref, ref_target, config.tau)
         got = fast.update(batch)
         fast.update_target(config.tau)

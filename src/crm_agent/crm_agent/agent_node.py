@@ -30,6 +30,7 @@ from crm_agent.crm import decision_states, parse_dfa_step
 from crm_agent.dqn import DQNConfig, field_help
 from crm_agent.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
 from crm_agent.learner import Learner
+from crm_agent.return_bounds import return_bounds
 from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.lockstep import (TRANSITION_FIELDS, Act, EpisodeOver, LockstepAgent, Odometry,
                                 Phase, RobotLockstep)
@@ -327,6 +328,12 @@ class AgentNode(Node):
                                    f'hyperparameters are used)')
         else:
             self.learner = Learner(OBS_DIM, n_states, self.config, int(self.p['seed']))
+        try:  # the bounds of the monitor's reward, which may differ from the checkpoint's
+            bounds = return_bounds(description, self.learner.config.gamma)
+        except ValueError as error:
+            self.get_logger().error(f'{error}; training without bounded bootstrapping')
+            bounds = None
+        self.learner.set_return_bounds(bounds)
         decision = decision_states(n_states, description['accepting'], description['failure'])
         self.terminal_states = set(description['accepting']) | set(description['failure'])
         transition_log = None

@@ -23,6 +23,7 @@ import torch
 
 from crm_agent.features import Extent
 from crm_agent.learner import Learner
+from crm_agent.return_bounds import return_bounds
 
 FORMAT = 'crm_agent-checkpoint/1'
 
@@ -82,6 +83,7 @@ def load_checkpoint(path: str | Path, device: str | torch.device = 'cpu',
         description = json.loads(payload['dfa_description'])
         extent = Extent.from_dict(json.loads(payload['extent']))
         metadata = json.loads(payload['metadata'])
+        learner.set_return_bounds(return_bounds(description, learner.config.gamma))
     except (KeyError, ValueError, RuntimeError, TypeError) as exc:
         raise CheckpointError(f'checkpoint {path}: inconsistent contents ({exc})') from None
     return Checkpoint(learner, description, extent, str(payload.get('map_name', '')), metadata,

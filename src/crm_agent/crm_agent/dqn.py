@@ -69,6 +69,10 @@ class DQNConfig:
     """largest change of any feature that still counts as "changed nothing" for the idle
     penalty (0 = exact equality, what the simulator gives; set it above the odometry noise of
     a real robot, e.g. 0.01, or the penalty never fires there)"""
+    bound_bootstrap: bool = True
+    """clip the bootstrapped next-state value to the bounds of any return from its DFA state,
+    which the task's reward settings give (crm_agent.return_bounds); stops Q-values running
+    away past anything the task can pay. No effect where the task gives no bounds"""
     huber_delta: float = 1.0
     """Huber loss threshold: quadratic below it, linear above"""
     max_grad_norm: float = 10.0
@@ -79,6 +83,10 @@ class DQNConfig:
     """exploration rate after the decay"""
     epsilon_decay_steps: int = 10_000
     """environment steps (all robots together) of the linear epsilon decay"""
+
+    #: What a stored configuration without the field ran with: fields added later whose
+    #: default changes what the learner does (see :meth:`from_stored`).
+    ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False}
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad hyperparameter."""
@@ -107,6 +115,12 @@ class DQNConfig:
 
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_stored(cls, data: dict) -> DQNConfig:
+        """A configuration stored by a run or checkpoint (all fields of its time): a field added
+        since counts as what that run did, :attr:`ABSENT_IN_OLD_RUNS`, or else its default."""
+        return cls.from_dict({**cls.ABSENT_IN_OLD_RUNS, **data})
 
     @classmethod
     def from_dict(cls, data: dict) -> DQNConfig:
@@ -190,8 +204,13 @@ class UpdateInfo(NamedTuple):
 
 
 def td_target(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork, batch: Batch,
-              config: DQNConfig) -> torch.Tensor:
-    """The (double-)DQN target ``[B]``, without gradient."""
+              config: DQNConfig, bounds: tuple[torch.Tensor, torch.Tensor] | None = None
+              ) -> torch.Tensor:
+    """The (double-)DQN target ``[B]``, without gradient.
+
+    ``bounds``: per-DFA-state ``(low, high)`` of any return (:mod:`crm_agent.return_bounds`);
+    with ``config.bound_bootstrap`` the next state's value is clipped to its state's bounds.
+    """
     with torch.no_grad():
         next_target = target_net(batch.next_obs, batch.next_dfa_state)
         if config.double_dqn:
@@ -199,6 +218,10 @@ def td_target(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork, batch
         else:
             next_action = next_target.argmax(dim=1)
         next_value = next_target.gather(1, next_action[:, None]).squeeze(1)
+        if bounds is not None and config.bound_bootstrap:
+            low, high = bounds
+            next_value = torch.minimum(torch.maximum(next_value, low[batch.next_dfa_state]),
+                                       high[batch.next_dfa_state])
         # Easy to overlook: only goal/failure stop bootstrapping; the time limit does not.
         target = batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
         if config.advantage_learning:
@@ -213,9 +236,10 @@ def td_target(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork, batch
 
 
 def update(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
-           optimizer: torch.optim.Optimizer, batch: Batch, config: DQNConfig) -> UpdateInfo:
+           optimizer: torch.optim.Optimizer, batch: Batch, config: DQNConfig,
+           bounds: tuple[torch.Tensor, torch.Tensor] | None = None) -> UpdateInfo:
     """One gradient step on ``batch`` (the target network is updated separately)."""
-    target = td_target(q_net, target_net, batch, config)
+    target = td_target(q_net, target_net, batch, config, bounds)
     q_taken = q_net(batch.obs, batch.dfa_state).gather(1, batch.action[:, None]).squeeze(1)
     loss = F.huber_loss(q_taken, target, delta=config.huber_delta)
     optimizer.zero_grad(set_to_none=True)
@@ -280,6 +304,8 @@ class NumpyDQN:
 
         self.config = config
         self.q_net, self.target_net, self.optimizer = q_net, target_net, optimizer
+        #: per-DFA-state (low, high) float32 arrays of any return, or None (see td_target)
+        self.bounds: tuple[np.ndarray, np.ndarray] | None = None
         self.q_flat, self.q = flatten_parameters(q_net)
         self.t_flat, self.t = flatten_parameters(target_net)
         self.grad_flat = np.zeros_like(self.q_flat)
@@ -337,6 +363,10 @@ class NumpyDQN:
         else:
             next_action = q_next_target.argmax(axis=1)
         next_value = q_next_target[rows, next_action]
+        if self.bounds is not None and config.bound_bootstrap:
+            low, high = self.bounds
+            next_value = np.minimum(np.maximum(next_value, low[batch.next_dfa_state]),
+                                    high[batch.next_dfa_state])
         target = batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
         if config.advantage_learning:
             here, _ = numpy_forward(self.t, batch.obs, batch.dfa_state)

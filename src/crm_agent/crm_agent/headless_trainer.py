@@ -31,6 +31,7 @@ from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
 from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
 from crm_agent.features import OBS_DIM, Extent, map_state_features
 from crm_agent.learner import Learner
+from crm_agent.return_bounds import return_bounds
 from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.run_log import RunLog
 from crm_agent.twist import Action
@@ -149,6 +150,7 @@ class HeadlessTrainer:
             self.learner = loaded.learner
         else:
             self.learner = Learner(OBS_DIM, self.task.n_states, config, options.seed)
+        self.learner.set_return_bounds(return_bounds(self.description, config.gamma))
         self.sim = VectorSim(self.grid, self.dyn, options.robots)
         # Colour code (-1 = none, else index into colour_names) -> task symbol (0 = no event).
         self.symbol_of_code = np.append(

@@ -19,6 +19,7 @@ from crm_agent.dqn import (DQNConfig, NumpyDQN, UpdateInfo, epsilon_at, learning
                            set_blas_threads, update, update_target)
 from crm_agent.network import GatedExpertQNetwork
 from crm_agent.replay_buffer import ReplayBuffer, Transitions
+from crm_agent.return_bounds import ReturnBounds
 
 
 class Learner:
@@ -52,6 +53,29 @@ class Learner:
         self.updates = 0     # gradient steps done
         self.episodes = 0    # finished training episodes (counted by the caller)
         self.last_update: UpdateInfo | None = None
+        self.return_bounds: ReturnBounds | None = None
+        self._bounds_t: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def set_return_bounds(self, bounds: ReturnBounds | None) -> None:
+        """Bounds of any return per DFA state (:func:`crm_agent.return_bounds.return_bounds`
+        of the task); with ``config.bound_bootstrap`` every target clips its bootstrapped
+        value to them. ``None`` = no bounds. Not stored in checkpoints: they follow from the
+        task description, which is (``load_checkpoint`` sets them again)."""
+        if bounds is not None:
+            low, high = (np.asarray(b, dtype=np.float32) for b in bounds)
+            if low.shape != (self.n_dfa_states,) or high.shape != low.shape:
+                raise ValueError(f'return bounds need {self.n_dfa_states} entries each, got '
+                                 f'{low.shape} and {high.shape}')
+            if np.any(low > high):
+                raise ValueError('return bounds: a low bound is above its high bound')
+            bounds = ReturnBounds(low, high)
+            self._bounds_t = (torch.from_numpy(low).to(self.device),
+                              torch.from_numpy(high).to(self.device))
+        else:
+            self._bounds_t = None
+        self.return_bounds = bounds
+        if self.fast is not None:
+            self.fast.bounds = None if bounds is None else (bounds.low, bounds.high)
 
     @property
     def n_actions(self) -> int:
@@ -119,7 +143,8 @@ class Learner:
                 info = fast.update(self.buffer.sample_arrays(self.config.batch_size, self.rng))
             else:
                 batch = self.buffer.sample(self.config.batch_size, self.rng)
-                info = update(self.q_net, self.target_net, self.optimizer, batch, self.config)
+                info = update(self.q_net, self.target_net, self.optimizer, batch, self.config,
+                              self._bounds_t)
             self.updates += 1
             if self.updates % self.config.target_update_every == 0:
                 if fast is not None:
@@ -174,7 +199,7 @@ class Learner:
         """A learner rebuilt from a checkpoint (``config`` overrides the stored one, e.g. to
         continue with a different schedule)."""
         sizes = json.loads(state['network_sizes'])
-        config = config or DQNConfig.from_dict(json.loads(state['config']))
+        config = config or DQNConfig.from_stored(json.loads(state['config']))
         learner = cls(sizes['obs_dim'], sizes['n_dfa_states'], config, int(state['seed']),
                       sizes['n_actions'], device)
         learner.load_state_dict(state)
