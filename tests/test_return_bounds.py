@@ -1,4 +1,4 @@
-"""crm_agent.return_bounds: bounds of any return per DFA state, and the learner clipping to them."""
+"""crm_agent.return_bounds: bounds of any return per DFA state; the learner clips to them."""
 
 import copy
 
@@ -56,7 +56,8 @@ def test_every_return_of_random_episodes_lies_within_the_bounds(settings, tight)
         assert bounds.low[start] - 1e-5 <= min(returns)
         assert max(returns) <= bounds.high[start] + 1e-5
         # Not vacuous: the best random episode comes close to the high bound.
-        assert not tight or bounds.high[start] - max(returns) < 0.3 * (bounds.high[start] - bounds.low[start])
+        spread = bounds.high[start] - bounds.low[start]
+        assert not tight or bounds.high[start] - max(returns) < 0.3 * spread
 
 
 def test_no_bounds_where_none_follow_from_the_description():
@@ -129,3 +130,12 @@ def test_loaded_checkpoint_and_headless_trainer_set_the_task_bounds(tmp_path):
     loaded = load_checkpoint(path).learner
     np.testing.assert_array_equal(loaded.return_bounds.low, want.low)
     np.testing.assert_array_equal(loaded.fast.bounds[1], want.high)
+
+
+def test_describe_names_each_decision_state_or_why_there_are_none():
+    from crm_agent.return_bounds import describe
+
+    bounds = return_bounds(Task.from_task_string('blue,green').to_description(), 0.99)
+    assert describe(bounds, np.array([0, 1])) == (
+        'return bounds per DFA state: 0: [-2, 0.99], 1: [-2.5, 0.49]')
+    assert 'not clipped' in describe(None)

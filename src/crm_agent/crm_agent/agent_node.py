@@ -30,6 +30,7 @@ from crm_agent.crm import decision_states, parse_dfa_step
 from crm_agent.dqn import DQNConfig, field_help
 from crm_agent.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
 from crm_agent.learner import Learner
+from crm_agent.return_bounds import describe as describe_bounds
 from crm_agent.return_bounds import return_bounds
 from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.lockstep import (TRANSITION_FIELDS, Act, EpisodeOver, LockstepAgent, Odometry,
@@ -355,6 +356,8 @@ class AgentNode(Node):
             f'task {description.get("formula")!r}: {n_states} DFA states '
             f'({len(decision)} decision states), map extent {self.extent.width} x '
             f'{self.extent.height}; starting {self.p["episodes"]} {self.mode} episodes')
+        if self.learner.config.bound_bootstrap:
+            self.get_logger().info(describe_bounds(self.learner.return_bounds, decision))
 
     # -- lockstep episodes --------------------------------------------------------------------
 

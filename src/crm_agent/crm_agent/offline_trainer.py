@@ -51,6 +51,7 @@ from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
 from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
 from crm_agent.features import OBS_DIM, Extent, odometry_features_batch, yaw_from_quaternion
 from crm_agent.learner import Learner
+from crm_agent.return_bounds import describe as describe_bounds
 from crm_agent.return_bounds import return_bounds
 from crm_agent.replay_buffer import Transitions
 from crm_agent.twist import Action, TwistCommand, action_to_twist
@@ -630,6 +631,9 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
     config.validate()
     learner = Learner(OBS_DIM, task.n_states, config, options.seed)
     learner.set_return_bounds(return_bounds(dataset.description, config.gamma))
+    if config.bound_bootstrap:
+        decision = np.flatnonzero(~np.asarray(task.is_terminal_state))
+        say(f'  {describe_bounds(learner.return_bounds, decision)}')
     learner.buffer.add_batch(dataset.experiences)
     learner.env_steps = dataset.real_steps
     learner.episodes = dataset.episodes

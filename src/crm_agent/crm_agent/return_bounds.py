@@ -84,3 +84,13 @@ def return_bounds(description: dict, gamma: float) -> ReturnBounds | None:
     low = steps_low + min(ends) - potential
     high = steps_high + max(ends) + extra - potential
     return ReturnBounds(low.astype(np.float32), high.astype(np.float32))
+
+
+def describe(bounds: ReturnBounds | None, decision: np.ndarray | None = None) -> str:
+    """One log line: ``[low, high]`` per decision state, or why there are none."""
+    if bounds is None:
+        return ('returns unbounded (seed_advance shaping or a learner gamma other than the '
+                'shaping gamma): bootstrapping is not clipped')
+    states = range(len(bounds.low)) if decision is None else decision
+    return 'return bounds per DFA state: ' + ', '.join(
+        f'{int(u)}: [{bounds.low[u]:.3g}, {bounds.high[u]:.3g}]' for u in states)
