@@ -167,6 +167,10 @@ def test_lockstep_training_through_dds_is_aligned_and_learns(ros_graph, tmp_path
     assert summary['env_steps'] == len(rows) > 100
     assert summary['replay_buffer'] == summary['env_steps'] * decision
     assert summary['updates'] == summary['env_steps'] - 40 + 1
+    # The learner clipped to the bounds of the monitor's reward, and said so.
+    assert 'return bounds per DFA state: 0: [-2, 0.99], 1: [-2.5, 0.49]' in log
+    np.testing.assert_allclose(checkpoint.learner.return_bounds.high[:2], [0.99, 0.49],
+                               atol=1e-6)
     initial = Learner(OBS_DIM, task.n_states, checkpoint.learner.config, seed=3)
     assert not torch.equal(initial.q_net.w1, checkpoint.learner.q_net.w1)
     assert len(checkpoint.learner.buffer) == summary['replay_buffer']
