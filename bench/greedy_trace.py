@@ -13,8 +13,10 @@ greedy one: where the two differ and how the network values the optimal route.
 ``--failures`` runs every evaluation start instead and lists the greedy episodes that fail,
 with how many of them end *dithering*: the last 10 steps at rest on one spot, turning LEFT
 and RIGHT only (the time-out that the idle penalty does not see, since the heading changes).
-This is how docs/crm_agent.md's diagnosis of the dipping evaluations was made (a robot at rest
-whose idle actions tie with the moving ones; Q-values inflated above any possible return).
+It also prints the largest greedy Q-value met along the way against the task's return bounds
+(crm_agent.return_bounds): values above them are a runaway no policy can realise. This is how
+docs/crm_agent.md's diagnoses were made (a robot at rest whose idle actions tie with the
+moving ones; Q-values inflated above any possible return).
 """
 
 from __future__ import annotations
@@ -110,21 +112,48 @@ def report_failures(checkpoint, task, grid, dyn, x, y, theta, max_steps: int = 5
 
     def record(step, sim, u, action, active):
         history[step] = np.stack([sim.x, sim.y, sim.v, u, action], axis=1)
+        acting.append(active.copy())
 
-    success, steps = rollouts(lambda obs, u: checkpoint.learner.q_values(obs, u).argmax(axis=1),
-                              grid, task, x, y, theta, dyn, max_steps, record)
+    values: list[tuple[np.ndarray, np.ndarray]] = []  # (greedy Q, DFA state) of every step
+    acting: list[np.ndarray] = []                       # which episodes had not ended
+
+    def policy(obs, u):
+        q = checkpoint.learner.q_values(obs, u)
+        values.append((q.max(axis=1), np.asarray(u)))
+        return q.argmax(axis=1)
+
+    success, steps = rollouts(policy, grid, task, x, y, theta, dyn, max_steps, record)
     failed = np.flatnonzero(~success)
     dithering, states = 0, set()
     for i in failed:
         last = history[max(steps[i] - tail, 0):steps[i], i]
         states.add(int(last[-1, 3]))
-        at_rest_on_one_spot = (last[:, 2] == 0).all() and len({(a, b) for a, b in last[:, :2]}) == 1
+        at_rest_on_one_spot = ((last[:, 2] == 0).all()
+                               and len({(a, b) for a, b in last[:, :2]}) == 1)
         if at_rest_on_one_spot and set(last[:, 4].astype(int)) == {0, 2}:
             dithering += 1
     print(f'failing starts: {failed.tolist()} ({failed.size} of {n}; 0 = the fixed start)')
     print(f'dithering (last {tail} steps at rest on one spot, LEFT/RIGHT only): {dithering} of '
           f'{failed.size}; DFA states at the end: {sorted(states)}')
+    print(value_report([(q[a], u[a]) for (q, u), a in zip(values, acting)],
+                       checkpoint.learner.return_bounds))
     return 0
+
+
+def value_report(values: list[tuple[np.ndarray, np.ndarray]], bounds) -> str:
+    """The largest greedy Q-value met along the evaluation against the task's return bounds:
+    a value above the high bound of its DFA state is one no policy can realise (runaway)."""
+    q = np.concatenate([v for v, _ in values])
+    u = np.concatenate([s for _, s in values]).astype(np.int64)
+    top = int(q.argmax())
+    line = f'largest greedy Q along the evaluation: {q[top]:.3g} (DFA state {u[top]})'
+    if bounds is None:
+        return line + '; the task gives no return bounds'
+    excess = q - bounds.high[u]
+    above = excess > 1e-6
+    return (line + f', its return bound {bounds.high[u[top]]:.3g}; {int(above.sum())} of '
+            f'{q.size} steps valued above their DFA state\'s bound'
+            + (f' (by at most {excess.max():.3g})' if above.any() else ''))
 
 
 if __name__ == '__main__':

@@ -93,11 +93,33 @@ def test_greedy_trace_follows_the_planner_to_the_goal(tmp_path):
                            str(checkpoint), '--map', 'map1_easy', '--failures'], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    listed, summary = proc.stdout.strip().splitlines()
+    listed, summary, values = proc.stdout.strip().splitlines()
     failed = json.loads(listed.split(': ', 1)[1].split(' (')[0])
     assert f'({len(failed)} of 101;' in listed and len(failed) > 50
     dithering = int(summary.split(': ')[1].split(' of ')[0])
     assert 0 <= dithering <= len(failed) and summary.endswith('DFA states at the end: [0]')
+    assert values.startswith('largest greedy Q along the evaluation: ')
+    assert 'its return bound 0.99;' in values  # map1_easy: one decision state, Phi = 0
+
+
+def test_greedy_trace_value_report_flags_values_above_the_return_bounds():
+    import importlib.util
+
+    import numpy as np
+
+    from crm_agent.return_bounds import ReturnBounds
+
+    spec = importlib.util.spec_from_file_location('greedy_trace',
+                                                  ROOT / 'bench' / 'greedy_trace.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    bounds = ReturnBounds(np.array([-2.0, -2.5], np.float32), np.array([0.99, 0.49], np.float32))
+    steps = [(np.array([0.4, 0.6]), np.array([0, 1])), (np.array([30.0]), np.array([0]))]
+    report = module.value_report(steps, bounds)
+    assert report == ('largest greedy Q along the evaluation: 30 (DFA state 0), its return '
+                      "bound 0.99; 2 of 3 steps valued above their DFA state's bound (by at "
+                      'most 29)')
+    assert module.value_report(steps[:1], None).endswith('the task gives no return bounds')
 
 
 def test_clearance_optima_prints_a_row_per_map():
