@@ -108,19 +108,16 @@ def report_failures(checkpoint, task, grid, dyn, x, y, theta, max_steps: int = 5
     from crm_agent.evaluation import rollouts
 
     n = x.shape[0]
-    history = np.zeros((max_steps, n, 5))  # x, y, v, dfa state, action of every step
-
-    def record(step, sim, u, action, active):
-        history[step] = np.stack([sim.x, sim.y, sim.v, u, action], axis=1)
-        acting.append(active.copy())
-
-    values: list[tuple[np.ndarray, np.ndarray]] = []  # (greedy Q, DFA state) of every step
-    acting: list[np.ndarray] = []                       # which episodes had not ended
+    history = np.zeros((max_steps, n, 6))  # x, y, v, dfa state, action, greedy Q of every step
+    greedy_q = {}
 
     def policy(obs, u):
         q = checkpoint.learner.q_values(obs, u)
-        values.append((q.max(axis=1), np.asarray(u)))
+        greedy_q['now'] = q.max(axis=1)
         return q.argmax(axis=1)
+
+    def record(step, sim, u, action, active):
+        history[step] = np.stack([sim.x, sim.y, sim.v, u, action, greedy_q['now']], axis=1)
 
     success, steps = rollouts(policy, grid, task, x, y, theta, dyn, max_steps, record)
     failed = np.flatnonzero(~success)
@@ -135,7 +132,8 @@ def report_failures(checkpoint, task, grid, dyn, x, y, theta, max_steps: int = 5
     print(f'failing starts: {failed.tolist()} ({failed.size} of {n}; 0 = the fixed start)')
     print(f'dithering (last {tail} steps at rest on one spot, LEFT/RIGHT only): {dithering} of '
           f'{failed.size}; DFA states at the end: {sorted(states)}')
-    print(value_report([(q[a], u[a]) for (q, u), a in zip(values, acting)],
+    acting = np.arange(max_steps)[:, None] < steps[None, :]  # the steps each episode took
+    print(value_report([(history[..., 5][acting], history[..., 3][acting])],
                        checkpoint.learner.return_bounds))
     return 0
 

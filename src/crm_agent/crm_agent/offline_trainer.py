@@ -46,7 +46,7 @@ import torch
 
 from crm_agent.checkpoint import save_checkpoint
 from crm_agent.crm import (CounterfactualTables, DfaStepRecord, concat_transitions,
-                           crm_from_tables, parse_dfa_step, tables_from_task)
+                           crm_from_tables, decision_states, parse_dfa_step, tables_from_task)
 from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
 from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
 from crm_agent.features import OBS_DIM, Extent, odometry_features_batch, yaw_from_quaternion
@@ -632,7 +632,9 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
     learner = Learner(OBS_DIM, task.n_states, config, options.seed)
     learner.set_return_bounds(return_bounds(dataset.description, config.gamma))
     if config.bound_bootstrap:
-        decision = np.flatnonzero(~np.asarray(task.is_terminal_state))
+        description = dataset.description
+        decision = decision_states(task.n_states, description['accepting'],
+                                   description['failure'])
         say(f'  {describe_bounds(learner.return_bounds, decision)}')
     learner.buffer.add_batch(dataset.experiences)
     learner.env_steps = dataset.real_steps

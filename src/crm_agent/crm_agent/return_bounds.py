@@ -89,8 +89,8 @@ def return_bounds(description: dict, gamma: float) -> ReturnBounds | None:
 def describe(bounds: ReturnBounds | None, decision: np.ndarray | None = None) -> str:
     """One log line: ``[low, high]`` per decision state, or why there are none."""
     if bounds is None:
-        return ('returns unbounded (seed_advance shaping or a learner gamma other than the '
-                'shaping gamma): bootstrapping is not clipped')
+        return ('returns unbounded (seed_advance shaping, a learner gamma other than the '
+                'shaping gamma, or no reward settings): bootstrapping is not clipped')
     states = range(len(bounds.low)) if decision is None else decision
     return 'return bounds per DFA state: ' + ', '.join(
         f'{int(u)}: [{bounds.low[u]:.3g}, {bounds.high[u]:.3g}]' for u in states)
