@@ -82,7 +82,15 @@ class RosHarness:
         self.spin_until(client.service_is_ready, timeout, f'service {client.srv_name}')
 
     def call(self, client, request, timeout: float = 20.0):
-        """Call a service and spin until its response arrives."""
+        """Call a service and spin until its response arrives.
+
+        Create ``client`` before starting the server's process. A server sends its response
+        only to a client whose response reader it has discovered, and Fast DDS waits 100 ms
+        for that before it drops the response ("failed to send response (timeout)"); a client
+        created just before the call can be ready on its side (the server's endpoints are old)
+        while the server has not yet discovered it. Clients that exist when the server starts
+        are discovered with the rest of this process, seconds before any call.
+        """
         self.wait_service(client, timeout)
         future = client.call_async(request)
         self.spin_until(future.done, timeout, f'response from {client.srv_name}')

@@ -57,14 +57,12 @@ def subscribed_by(ros_graph, topic: str, node_name: str) -> bool:
                for info in ros_graph.node.get_subscriptions_info_by_topic(topic))
 
 
-def drive_lockstep(ros_graph, episodes: list[list[Action]]) -> list:
+def drive_lockstep(ros_graph, episodes: list[list[Action]], monitor_reset, sim_reset) -> list:
     """Be the agent: reset (monitor, then sim) and step each action list in lockstep."""
     g = ros_graph
     cmd = g.node.create_publisher(Twist, 'cmd_vel', STEP_QOS)
     odom = g.collect(Odometry, 'odom', STEP_QOS)
     records = g.collect(Float64MultiArray, 'dfa/step', STEP_QOS)
-    monitor_reset = g.node.create_client(Trigger, 'dfa/reset')
-    sim_reset = g.node.create_client(Trigger, 'reset')
     # Everything matched before the first step: the sim's step 0 is not published again.
     for topic in ('/odom', '/colour', '/dfa/step', '/cmd_vel', '/dfa/description'):
         g.spin_until(lambda t=topic: subscribed_by(g, t, 'recorder'), 30,
@@ -119,12 +117,14 @@ def replay_into_fresh_monitor(ros_graph, bag_path: Path, task: str) -> None:
     bag = BagReader(bag_path)
     episodes = recorded_episodes(bag)
     [(_, recorded_description)] = bag.decoded(['/dfa/description'])
+    # Service clients before their servers start (see RosHarness.call).
+    reset = g.node.create_client(Trigger, 'dfa/reset')
+    resume = g.node.create_client(Trigger, '/replay/resume')
     monitor = g.start_node('monitor_replayed', 'automaton_monitor', 'monitor_node',
                            ros_args(params={'task': task, 'mode': 'lockstep'}))
     descriptions = g.collect(String, 'dfa/description', LATCHED_QOS)
     replayed_odom = g.collect(Odometry, 'odom', STEP_QOS)
     records = g.collect(Float64MultiArray, 'dfa/step', STEP_QOS)
-    reset = g.node.create_client(Trigger, 'dfa/reset')
     g.spin_until(lambda: descriptions, 30, 'the fresh monitor\'s DFA description')
     assert descriptions[0].data == recorded_description.data, 'not the recorded task'
 
@@ -147,7 +147,6 @@ def replay_into_fresh_monitor(ros_graph, bag_path: Path, task: str) -> None:
         # monitor (--wait-for-subscribers); the monitor says when it sees the player.
         g.spin_until(lambda: colour_matches(monitor) > index, 30,
                      f'the monitor to match replay {index}')
-        resume = g.node.create_client(Trigger, '/replay/resume')
         assert not g.call(resume, Trigger.Request()).success    # now playing
         g.spin_until(lambda: player.popen.poll() is not None, 40, f'replay of episode {number}')
         assert player.popen.returncode == 0
@@ -164,13 +163,15 @@ def replay_into_fresh_monitor(ros_graph, bag_path: Path, task: str) -> None:
 def test_replayed_robot_topics_reproduce_the_recorded_dfa_states(ros_graph):
     g = ros_graph
     bag_path = g.tmp_path / 'bag'
+    monitor_reset = g.node.create_client(Trigger, 'dfa/reset')   # before their servers
+    sim_reset = g.node.create_client(Trigger, 'reset')
     recorder = g.start_node('recorder', 'sapientino_bag', 'recorder_node', ros_args(
         params={'output': str(bag_path), 'chunk_interval': 0.2}))
     sim = g.start_node('sim', 'sapientino_sim', 'sim_node',
                        ros_args(params={'map': 'map2_easy', 'mode': 'lockstep'}))
     monitor = g.start_node('monitor', 'automaton_monitor', 'monitor_node',
                            ros_args(params={'task': TASK, 'mode': 'lockstep'}))
-    driven = drive_lockstep(g, EPISODES)
+    driven = drive_lockstep(g, EPISODES, monitor_reset, sim_reset)
     # A run that exercises the DFA: blue then green (success), blue only, nothing.
     assert driven[len(SHORTEST)][3] != driven[len(SHORTEST)][2] and driven[len(SHORTEST)][6]
     for proc in (sim, monitor, recorder):     # the recorder last, as run.sh does

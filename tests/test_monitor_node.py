@@ -19,11 +19,11 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 
 def start_monitor(g, name='monitor', **params):
+    reset = g.node.create_client(Trigger, 'dfa/reset')   # before its server (RosHarness.call)
     proc = g.start_node(name, 'automaton_monitor', 'monitor_node', ros_args(params=params))
     colour = g.node.create_publisher(String, 'colour', STEP_QOS)
     steps = g.collect(Float64MultiArray, 'dfa/step', STEP_QOS)
     rewards = g.collect(Float64, 'dfa/reward', STEP_QOS)
-    reset = g.node.create_client(Trigger, 'dfa/reset')
     g.wait_matched(colour)
     g.spin_until(lambda: g.node.count_publishers('dfa/step') >= 1, what='dfa/step publisher')
     g.wait_service(reset)

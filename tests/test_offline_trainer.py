@@ -101,6 +101,8 @@ def record_bag(g, tmp_path):
     cmd = g.node.create_publisher(Twist, 'cmd_vel', qos)
     odoms = g.collect(Odometry, 'odom', qos)
     steps = g.collect(Float64MultiArray, 'dfa/step', qos)
+    dfa_reset, sim_reset = (g.node.create_client(Trigger, name) for name in ('dfa/reset',
+                                                                             'reset'))
     g.start_node('sim', 'sapientino_sim', 'sim_node',
                  ros_args(params={'map': str(map_path), 'mode': 'lockstep'}))
     g.start_node('monitor', 'automaton_monitor', 'monitor_node',
@@ -113,8 +115,6 @@ def record_bag(g, tmp_path):
         g.spin_until(lambda t=topic: _log_has(recorder, f'recording {t} '),
                      what=f'recorder subscribed to {topic}')
     g.wait_matched(cmd, 2)   # the sim and the recorder
-    dfa_reset, sim_reset = (g.node.create_client(Trigger, name) for name in ('dfa/reset',
-                                                                             'reset'))
     for actions in EPISODES:
         assert g.call(dfa_reset, Trigger.Request()).success
         n_odom, n_steps = len(odoms), len(steps)

@@ -55,6 +55,7 @@ def replay_and_record(ros_graph, bag, output, name, *replay_args):
     recorder = ros_graph.start_node(f'recorder_{name}', 'sapientino_bag', 'recorder_node', [
         '--ros-args', '-p', f'output:={output}', '-p', 'chunk_interval:=0.2',
         '-p', "topics:=['/task', '/chatter', '/dfa/step']"])
+    resume = ros_graph.node.create_client(Trigger, '/replay/resume')  # before the server
     player = ros_graph.start_node(f'replay_{name}', 'sapientino_bag', 'replay', [
         str(bag), '--wait-for-subscribers', '1', '--start-paused', *replay_args])
     # Both sides matched before the first message: the player sees the recorder
@@ -63,7 +64,6 @@ def replay_and_record(ros_graph, bag, output, name, *replay_args):
     ros_graph.spin_until(lambda: all(f'{t}: 1 publisher(s) matched' in
                                      recorder.log_path.read_text(errors='replace')
                                      for t in topics), 30, f'the recorder to match {topics}')
-    resume = ros_graph.node.create_client(Trigger, '/replay/resume')
     assert ros_graph.call(resume, Trigger.Request()).message == 'playing'
     ros_graph.spin_until(lambda: player.popen.poll() is not None, 40, 'the replay to end')
     assert player.popen.returncode == 0
@@ -106,11 +106,11 @@ def test_record_replay_record_gives_the_same_bytes_in_order(ros_graph, tmp_path)
 def test_replay_topic_selection_remap_and_bad_input(ros_graph, tmp_path):
     sample_bag(tmp_path / 'bag', n=5)
     renamed = ros_graph.collect(String, '/renamed', 10)
+    is_paused = ros_graph.node.create_client(Trigger, '/replay/is_paused')
+    toggle = ros_graph.node.create_client(Trigger, '/replay/toggle_paused')
     player = ros_graph.start_node('replay', 'sapientino_bag', 'replay', [
         str(tmp_path / 'bag'), '--topics', '/chatter', '--remap', '/chatter:=/renamed',
         '--rate', '4', '--wait-for-subscribers', '1', '--start-paused'])
-    is_paused = ros_graph.node.create_client(Trigger, '/replay/is_paused')
-    toggle = ros_graph.node.create_client(Trigger, '/replay/toggle_paused')
     assert ros_graph.call(is_paused, Trigger.Request()).success
     assert not renamed
     assert ros_graph.call(toggle, Trigger.Request()).message == 'playing'

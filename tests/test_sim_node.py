@@ -40,13 +40,13 @@ def action_twist(action, v_last, dyn):
 
 def test_lockstep_steps_colours_reset_and_bad_twists(ros_graph):
     g = ros_graph
+    reset = g.node.create_client(Trigger, 'reset')   # before its server (RosHarness.call)
     g.start_node('sim', 'sapientino_sim', 'sim_node',
                  ros_args(params={'map': 'map3_hard', 'mode': 'lockstep'}))
     odom = g.collect(Odometry, 'odom', STEP_QOS)
     colour = g.collect(String, 'colour', STEP_QOS)
     clock = g.collect(Clock, 'clock', STEP_QOS)
     cmd = g.node.create_publisher(Twist, 'cmd_vel', STEP_QOS)
-    reset = g.node.create_client(Trigger, 'reset')
     g.wait_matched(cmd)
     g.spin_until(lambda: g.node.count_publishers('colour') >= 1, what='colour publisher')
     g.spin_until(lambda: g.node.count_publishers('odom') >= 1, what='odom publisher')
@@ -128,6 +128,7 @@ def test_lockstep_steps_colours_reset_and_bad_twists(ros_graph):
 
 def test_realtime_mode_steps_on_a_timer_and_publishes_only_events(ros_graph):
     g = ros_graph
+    client = g.node.create_client(SetParameters, 'sim_node/set_parameters')  # before the sim
     g.start_node('sim', 'sapientino_sim', 'sim_node',
                  ros_args(params={'map': 'map3_hard', 'mode': 'realtime', 'rate': 50.0,
                                   'initial_theta_deg': 270.0}))
@@ -146,7 +147,6 @@ def test_realtime_mode_steps_on_a_timer_and_publishes_only_events(ros_graph):
     assert [c.data for c in colour] == ['red']                   # events only, no ''
 
     # runtime parameters: invalid refused with the name, valid accepted, mode read-only
-    client = g.node.create_client(SetParameters, 'sim_node/set_parameters')
 
     def set_param(name, value):
         request = SetParameters.Request()
