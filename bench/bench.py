@@ -57,6 +57,8 @@ class Job:
     out: str
     dqn: tuple = ()
     """DQNConfig overrides of our runs as (field, value) pairs (``--dqn``; SB3 ignores them)"""
+    random_start_speed: float = 0.0
+    """share of our training episodes that start moving (``--random-start-speed``)"""
 
     @property
     def name(self) -> str:
@@ -94,10 +96,11 @@ def run_job(job: Job) -> dict:
             map=job.map, episodes=job.episodes, seed=job.seed, crm=job.config == 'crm',
             max_episode_steps=job.max_episode_steps, eval_every=job.eval_every,
             eval_starts=job.eval_starts, run_dir=str(Path(job.out) / 'runs' / job.name),
-            tensorboard=False, quiet=True)
+            random_start_speed=job.random_start_speed, tensorboard=False, quiet=True)
         config = DQNConfig.from_dict(dict(job.dqn))
         result = train(options, config).to_dict()
         result['hyperparameters'] = config.to_dict()
+        result['random_start_speed'] = job.random_start_speed
     record = {'map': job.map, 'config': job.config, 'seed': job.seed, 'task': task_string,
               'budget_episodes': job.episodes, 'eval_every': job.eval_every,
               'eval_starts': job.eval_starts, 'max_episode_steps': job.max_episode_steps,
@@ -167,6 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--dqn', action='append', default=[], metavar='FIELD=VALUE',
                         help='a DQNConfig field of our runs other than its default, e.g. '
                              'epsilon_end=0.15 (repeatable; stored in each run\'s JSON)')
+    parser.add_argument('--random-start-speed', type=float, default=None, metavar='SHARE',
+                        help='share of our training episodes that start moving (default: the '
+                             'headless trainer\'s, TrainerOptions.random_start_speed)')
     return parser
 
 
@@ -185,12 +191,16 @@ def parse_dqn_overrides(items: list[str]) -> tuple:
 
 
 def kept_run_matches(job: Job) -> bool:
-    """Whether an existing run file was made with this job's DQN configuration."""
+    """Whether an existing run file was made with this job's DQN configuration and share of
+    moving starts (a run stored without the share started every episode at rest)."""
     from crm_agent.dqn import DQNConfig
 
     if job.config == 'sb3':
         return True
-    stored = json.loads(job.path.read_text()).get('hyperparameters')
+    record = json.loads(job.path.read_text())
+    if record.get('random_start_speed', 0.0) != job.random_start_speed:
+        return False
+    stored = record.get('hyperparameters')
     if stored is None:
         return True
     try:  # a field added since the run was made counts as what the run did (from_stored)
@@ -219,6 +229,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 1 or args.workers < 1:
         print('bench: --seeds and --workers must be >= 1', file=sys.stderr)
         return 2
+    from crm_agent.headless_trainer import TrainerOptions
+
+    share = TrainerOptions().random_start_speed if args.random_start_speed is None else \
+        args.random_start_speed
+    if not 0.0 <= share <= 1.0:
+        print(f'bench: --random-start-speed must be a share in [0, 1], got {share}',
+              file=sys.stderr)
+        return 2
     try:
         dqn = parse_dqn_overrides(args.dqn)
     except ValueError as err:
@@ -240,15 +258,16 @@ def main(argv: list[str] | None = None) -> int:
 
     optima = planner_optima(maps, out, resolution)
     jobs = [Job(m, c, s, sb3_episodes[m] if c == 'sb3' else episodes[m], eval_every,
-                eval_starts, max_steps, str(out), dqn)
+                eval_starts, max_steps, str(out), dqn, share)
             for c in configs for m in maps for s in range(seeds)]  # ours first: SB3 is slowest
     if not args.report_only:
         if args.resume:
             stale = [str(j.path) for j in jobs if j.path.is_file() and not kept_run_matches(j)]
             if stale:
                 print(f'bench: --resume: {stale[0]} (and {len(stale) - 1} more) was trained '
-                      'with other DQN hyperparameters than this command\'s (--dqn): use '
-                      'another --out', file=sys.stderr)
+                      'with other DQN hyperparameters (--dqn) or another share of moving '
+                      'starts (--random-start-speed) than this command\'s: use another --out',
+                      file=sys.stderr)
                 return 2
         todo = [j for j in jobs if not (args.resume and j.path.is_file())]
         print(f'bench: {len(todo)} runs ({len(jobs) - len(todo)} kept) into {out}', flush=True)

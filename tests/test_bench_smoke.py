@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'bench'))
 
@@ -137,33 +138,49 @@ def test_bench_dqn_overrides_reach_our_runs_and_guard_resume(tmp_path):
     env = {**os.environ, 'OMP_NUM_THREADS': '1'}
     command = [sys.executable, str(ROOT / 'bench' / 'bench.py'), '--quick', '--configs', 'crm',
                '--out', str(out)]
-    proc = subprocess.run([*command, '--dqn', 'epsilon_end=0.2', '--dqn', 'hidden=8'],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    ours = ['--dqn', 'epsilon_end=0.2', '--dqn', 'hidden=8', '--random-start-speed', '0.5']
+
+    def bench(*args):
+        return subprocess.run([*command, *args], cwd=ROOT, env=env, capture_output=True,
+                              text=True, timeout=120)
+
+    proc = bench(*ours)
     assert proc.returncode == 0, proc.stderr[-3000:]
     record = json.loads((out / 'runs' / 'map1_easy_crm_s0.json').read_text())
     assert record['hyperparameters']['epsilon_end'] == 0.2
     assert record['hyperparameters']['hidden'] == 8
+    assert record['random_start_speed'] == 0.5
     # Resuming with other hyperparameters would mix two configurations in one table.
-    proc = subprocess.run([*command, '--resume'], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=120)
+    proc = bench('--resume', '--random-start-speed', '0.5')
     assert proc.returncode == 2
     assert 'other DQN hyperparameters' in proc.stderr
     # A run made before a field existed (not in its JSON) counts that field at its default.
     path = out / 'runs' / 'map1_easy_crm_s0.json'
     del record['hyperparameters']['idle_tolerance']
     path.write_text(json.dumps(record))
-    proc = subprocess.run([*command, '--resume', '--dqn', 'epsilon_end=0.2', '--dqn', 'hidden=8'],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    proc = bench('--resume', *ours)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert 'bench: 0 runs (1 kept)' in proc.stdout
     # ... except a field whose default changed what the learner does: a run made before
     # bounded bootstrapping existed ran without it, so it is not this configuration.
     del record['hyperparameters']['bound_bootstrap']
     path.write_text(json.dumps(record))
-    proc = subprocess.run([*command, '--resume', '--dqn', 'epsilon_end=0.2', '--dqn', 'hidden=8'],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    proc = bench('--resume', *ours)
     assert proc.returncode == 2
     assert 'other DQN hyperparameters' in proc.stderr
+    # The share of moving starts is part of a run's configuration too; a run stored without
+    # it started every episode at rest.
+    record['hyperparameters']['bound_bootstrap'] = True
+    path.write_text(json.dumps(record))
+    proc = bench('--resume', *ours[:4])                    # the default share, 0
+    assert proc.returncode == 2 and 'share of moving starts' in proc.stderr
+    del record['random_start_speed']
+    path.write_text(json.dumps(record))
+    proc = bench('--resume', *ours[:4])
+    assert proc.returncode == 0 and 'bench: 0 runs (1 kept)' in proc.stdout, proc.stderr[-3000:]
+    proc = bench('--resume', *ours)
+    assert proc.returncode == 2 and 'share of moving starts' in proc.stderr
+    assert bench('--random-start-speed', '1.5').returncode == 2
     proc = subprocess.run([*command, '--dqn', 'epsilon_ned=0.2'], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2

@@ -14,7 +14,7 @@ from crm_agent.checkpoint import load_checkpoint
 from crm_agent.dqn import DQNConfig
 from crm_agent.evaluation import EVAL_SEED, evaluate, evaluation_starts
 from crm_agent.features import Extent, odometry_features
-from crm_agent.headless_trainer import TrainerOptions, train
+from crm_agent.headless_trainer import HeadlessTrainer, TrainerOptions, train
 from sapientino_sim.dynamics import Dynamics, RobotState, start_event, step, to_ros
 from sapientino_sim.maps import load_map
 
@@ -110,6 +110,27 @@ def test_same_seed_same_run(tmp_path):
     b = train(TrainerOptions(**options), TINY)
     assert (a.env_steps, a.updates, a.evaluations[-1]['mean_length']) == (
         b.env_steps, b.updates, b.evaluations[-1]['mean_length'])
+
+
+def test_random_start_speed_starts_that_share_of_episodes_moving():
+    def starts(**options):
+        trainer = HeadlessTrainer(TrainerOptions(map='map3_hard', quiet=True, tensorboard=False,
+                                                 **options), TINY)
+        return [trainer.next_start() for _ in range(600)]
+
+    at_rest, half = starts(), starts(random_start_speed=0.5)
+    assert {speed for *_, speed in at_rest} == {0.0}
+    # the start cells and headings do not change (the speeds come from a stream of their own)
+    assert [(x[0], y[0], t[0]) for x, y, t, _ in at_rest] == \
+        [(x[0], y[0], t[0]) for x, y, t, _ in half]
+    speeds = [speed for *_, speed in half]
+    assert 0.4 < np.mean([s > 0 for s in speeds]) < 0.6
+    assert set(speeds) == {0.0, 0.1, 0.2, 0.3, 0.4}
+    assert {speed for *_, speed in starts(random_start_speed=1.0)} == {0.1, 0.2, 0.3, 0.4}
+    # the fixed start is the seed's: at rest whatever the share
+    assert {speed for *_, speed in starts(random_start=False, random_start_speed=1.0)} == {0.0}
+    with pytest.raises(ValueError, match='random_start_speed'):
+        starts(random_start_speed=1.5)
 
 
 def test_learns_map1_easy(tmp_path):

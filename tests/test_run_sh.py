@@ -109,7 +109,16 @@ def test_a_dying_node_is_named_and_the_rest_stop(tmp_path):
     assert_no_survivors(run_dir)
 
 
-@pytest.mark.parametrize('bad', [['--robots', '0'], ['--map', 'no_such_map']])
+def test_moving_starts_default_to_the_headless_trainers_share():
+    from crm_agent.headless_trainer import TrainerOptions
+    from sapientino_launch.train import RANDOM_START_SPEED, parse_args
+
+    assert parse_args(['--random-start']).random_start_speed == RANDOM_START_SPEED == \
+        TrainerOptions().random_start_speed
+
+
+@pytest.mark.parametrize('bad', [['--robots', '0'], ['--map', 'no_such_map'],
+                                 ['--random-start-speed', '2']])
 def test_bad_arguments_fail_before_starting_nodes(tmp_path, bad):
     proc, run_dir, _ = start_run(tmp_path, *bad)
     out, _ = proc.communicate(timeout=60)

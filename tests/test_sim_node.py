@@ -202,7 +202,8 @@ def test_config_errors_name_the_parameter(tmp_path):
     cases = [({'rate': 0.0}, 'rate'), ({'seed': -1}, 'seed'), ({'turn_deg': float('nan')},
              'turn_deg'), ({'initial_cell': (1,)}, 'initial_cell'), ({'map': str(bad)}, 'map'),
              ({'random_start': 'yes'}, 'random_start'), ({'dt': 'x'}, 'dt'),
-             ({'colour': 1}, 'colour')]
+             ({'colour': 1}, 'colour'), ({'random_start_speed': 1.5}, 'random_start_speed'),
+             ({'random_start_speed': True}, 'random_start_speed')]
     for values, name in cases:
         with pytest.raises(ConfigError, match=f"invalid parameter '{name}'"):
             SimConfig().with_values(values)
@@ -253,6 +254,24 @@ def test_simulator_episodes_time_and_seeded_random_starts():
     sim.step(0.0, 0.1)
     sim.reset()
     assert (sim.state.x, sim.state.y, sim.state.theta_deg) == (2.0, 2.0, 0.0)
+
+
+def test_random_starts_moving_for_the_configured_share():
+    from sapientino_sim.simulator import SimConfig, Simulator
+
+    def starts(**values):
+        sim = Simulator(SimConfig(map='map3_hard', random_start=True, seed=1, **values))
+        return [sim.reset() or sim.state for _ in range(400)]
+
+    assert {s.v for s in starts()} == {0.0}
+    half = starts(random_start_speed=0.5)
+    assert 0.4 < sum(s.v > 0 for s in half) / len(half) < 0.6
+    assert {s.v for s in half} == {0.0, 0.1, 0.2, 0.3, 0.4}   # the speeds FORWARD reaches
+    assert {s.v for s in starts(random_start_speed=1.0)} == {0.1, 0.2, 0.3, 0.4}
+    # the fixed start stays at rest
+    sim = Simulator(SimConfig(map='map3_hard', random_start_speed=1.0))
+    sim.reset()
+    assert sim.state.v == 0.0
 
 
 def test_foxglove_layout_shows_the_map_odometry_and_plots():

@@ -7,7 +7,7 @@ import pytest
 
 from sapientino_sim.dynamics import Dynamics, RobotState, start_event, step, step_command
 from sapientino_sim.maps import COLOUR_NAMES, SEED_MAPS, load_map, parse_map
-from sapientino_sim.vector_sim import VectorSim
+from sapientino_sim.vector_sim import VectorSim, speed_levels
 
 
 def code(grid, event):
@@ -78,6 +78,30 @@ def test_random_starts_are_free_uncoloured_cells_and_turn_multiples():
     assert cells == allowed                    # every allowed cell drawn, nothing else
     assert set(theta.tolist()) == {45.0 * k for k in range(8)}
     assert math.isclose(float(np.mean(theta)), 157.5, abs_tol=10.0)
+
+
+def test_speed_levels_are_the_speeds_forward_reaches_from_rest():
+    assert speed_levels(Dynamics()).tolist() == [0.0, 0.1, 0.2, 0.3, 0.4]
+    dyn = Dynamics(accel=0.15, v_max=0.4)
+    grid = parse_map('|' + ' ' * 40 + '|\n', initial_cell=(0, 0))
+    sim = VectorSim(grid, dyn, 1)
+    sim.reset([0], 0.0, 0.0, 0.0)
+    reached = [float(sim.v[0])]
+    for _ in range(5):
+        sim.step([1])                          # FORWARD along the open row
+        reached.append(float(sim.v[0]))
+    assert speed_levels(dyn).tolist() == sorted(set(reached)) == [0.0, 0.15, 0.3, 0.4]
+
+
+def test_a_robot_placed_moving_goes_on_at_that_speed():
+    grid = parse_map('|' + ' ' * 10 + '|\n', initial_cell=(0, 0))
+    sim = VectorSim(grid, Dynamics(), 2)
+    sim.reset([0, 1], [1.0, 1.0], [0.0, 0.0], [0.0, 0.0], [0.3, 0.0])
+    sim.step([4, 4])                           # NOP keeps the speed
+    assert sim.v.tolist() == [0.3, 0.0]
+    assert math.isclose(sim.x[0], 1.3) and sim.x[1] == 1.0
+    with pytest.raises(ValueError, match=r'start speed must lie in \[0.0, 0.4\]'):
+        sim.reset([0], 1.0, 0.0, 0.0, 0.5)
 
 
 def test_bad_actions_are_refused():

@@ -55,6 +55,10 @@ class TrainerOptions:
     """robots stepped at once"""
     random_start: bool = True
     """training episodes start on random free uncoloured cells and headings"""
+    random_start_speed: float = 0.0
+    """share of the random-start training episodes that also start moving, at a speed drawn
+    uniformly from the speeds the robot can reach (0 = every episode starts at rest, as every
+    evaluation does); more of the fast approaches to the colours get tried"""
     max_episode_steps: int = 500
     """time limit of an episode in steps (not a terminal state for the learner)"""
     eval_every: int = 10
@@ -126,10 +130,13 @@ class HeadlessTrainer:
         from automaton_monitor.task import Task
         from sapientino_sim.dynamics import Dynamics
         from sapientino_sim.maps import load_map
-        from sapientino_sim.vector_sim import VectorSim
+        from sapientino_sim.vector_sim import VectorSim, speed_levels
 
         if options.robots < 1 or options.episodes < 1 or options.max_episode_steps < 1:
             raise ValueError('robots, episodes and max_episode_steps must be positive')
+        if not 0.0 <= options.random_start_speed <= 1.0:
+            raise ValueError(f'random_start_speed must lie in [0, 1], got '
+                             f'{options.random_start_speed}')
         self.options = options
         self.config = config
         self.grid = load_map(options.map)
@@ -156,6 +163,9 @@ class HeadlessTrainer:
         self.symbol_of_code = np.append(
             self.task.symbol_index_for_colours(self.grid.colour_names), 0)
         self.start_rng = np.random.default_rng([options.seed, 1])  # own stream for the starts
+        # Start speeds from a stream of their own: the start cells and headings stay the same.
+        self.speed_rng = np.random.default_rng([options.seed, 2])
+        self.speeds = speed_levels(self.dyn)
         self.log = RunLog(options.run_dir or None, options.tensorboard)
         self.checkpoint_dir = Path(options.run_dir) / 'checkpoints' if options.run_dir else None
 
@@ -167,12 +177,7 @@ class HeadlessTrainer:
             if self.started >= self.options.episodes:
                 self.active[robot] = False
                 continue
-            if self.options.random_start:
-                x, y, theta = self.sim.random_starts(self.start_rng, 1)
-            else:
-                col, row = self.grid.initial_cell
-                x, y, theta = np.array([float(col)]), np.array([float(row)]), np.array([90.0])
-            code = self.sim.reset([robot], x, y, theta)[0]
+            code = self.sim.reset([robot], *self.next_start())[0]
             symbol = self.symbol_of_code[code]
             if self.task.terminal[self.task.initial, symbol]:
                 raise ValueError(f'{self.grid.source}: the start cell already ends the task '
@@ -182,6 +187,16 @@ class HeadlessTrainer:
             self.ret[robot] = 0.0
             self.active[robot] = True
             self.started += 1
+
+    def next_start(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Where the next training episode starts: (x, y, theta_deg) arrays of one, speed."""
+        if not self.options.random_start:
+            col, row = self.grid.initial_cell
+            return np.array([float(col)]), np.array([float(row)]), np.array([90.0]), 0.0
+        x, y, theta = self.sim.random_starts(self.start_rng, 1)
+        share = self.options.random_start_speed
+        moving = share and self.speed_rng.random() < share
+        return x, y, theta, float(self.speed_rng.choice(self.speeds[1:])) if moving else 0.0
 
     def _evaluate(self, wall_start: float) -> EvalResult:
         learner = self.learner
@@ -218,7 +233,9 @@ class HeadlessTrainer:
 
     def _metadata(self, evaluation: dict | None = None) -> dict:
         return {'source': 'headless_trainer', 'task': self.task_string, 'crm': self.options.crm,
-                'random_start': self.options.random_start, 'robots': self.options.robots,
+                'random_start': self.options.random_start,
+                'random_start_speed': self.options.random_start_speed,
+                'robots': self.options.robots,
                 'seed': self.options.seed, 'episodes': self.finished,
                 'evaluation': evaluation}
 

@@ -26,6 +26,8 @@ from sapientino_launch.process_group import ProcessGroup, find_executable, tail
 from sapientino_launch.ros_domain import reserve_domain
 
 DEFAULT_MAP = 'map2_easy'
+#: The headless trainer's TrainerOptions.random_start_speed (a test keeps the two equal).
+RANDOM_START_SPEED = 0.0
 
 
 @dataclass
@@ -65,6 +67,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help='simulated robots /robot1../robotN feeding one learner (default: 1)')
     parser.add_argument('--random-start', action='store_true',
                         help='start training episodes from random free cells and headings')
+    parser.add_argument('--random-start-speed', type=float, default=RANDOM_START_SPEED,
+                        metavar='SHARE',
+                        help='with --random-start: the share of episodes that start moving, at '
+                             'a random reachable speed, as the headless trainer does '
+                             '(default: %(default)s)')
     parser.add_argument('--bag-dir', type=Path, default=Path('bags'),
                         help='folder that receives the MCAP recording (default: %(default)s)')
     parser.add_argument('--no-record', action='store_true', help='do not start the recorder')
@@ -124,7 +131,7 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
         ns_args = ['-r', f'__ns:=/{ns}'] if ns else []
         sim_params = write_params(layout.params_dir / f'sim{suffix}.yaml', {
             'map': args.map, 'mode': 'lockstep', 'random_start': bool(args.random_start),
-            'seed': args.seed + index})
+            'random_start_speed': float(args.random_start_speed), 'seed': args.seed + index})
         group.start_node(f'sim_node{suffix}', 'sapientino_sim', 'sim_node',
                          ['--ros-args', '--params-file', str(sim_params), *ns_args])
         mon_params = write_params(layout.params_dir / f'monitor{suffix}.yaml', {
@@ -172,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     if Path(args.map).is_file():
         args.map = str(Path(args.map).resolve())  # the nodes may run from another directory
     robot_namespaces(args.robots)
+    if not 0.0 <= args.random_start_speed <= 1.0:
+        raise SystemExit(f'./run.sh: --random-start-speed must be a share in [0, 1], got '
+                         f'{args.random_start_speed}')
     task = args.task or seed_task(args.map)
     stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
     map_label = Path(args.map).stem

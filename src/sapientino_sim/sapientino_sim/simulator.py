@@ -14,7 +14,7 @@ from sapientino_sim.dynamics import (DEG2RAD, Dynamics, RobotState, command_from
                                      round_turn, start_event, step_command,
                                      wrap_degrees)
 from sapientino_sim.maps import GridMap, MapError, load_map
-from sapientino_sim.vector_sim import random_starts
+from sapientino_sim.vector_sim import random_starts, speed_levels
 
 MODES = ('lockstep', 'realtime')
 #: Largest |linear.x| (m/s) passed on; anything larger is clipped to v_max by the dynamics
@@ -42,6 +42,9 @@ class SimConfig:
     """Start heading, degrees (90 = towards row 0)."""
     random_start: bool = False
     """Start on a uniform free, uncoloured cell with a heading multiple of turn_deg."""
+    random_start_speed: float = 0.0
+    """With random_start: the share of episodes that start moving, at a speed drawn uniformly
+    from those FORWARD reaches (0 = always at rest)."""
     seed: int = 0
     """Seed of the random starts."""
     turn_deg: float = 30.0
@@ -78,6 +81,10 @@ class SimConfig:
                 raise ConfigError(name, f'must be finite, got {value!r}')
         if not isinstance(self.random_start, bool):
             raise ConfigError('random_start', f'must be true or false, got {self.random_start!r}')
+        share = self.random_start_speed
+        if isinstance(share, bool) or not isinstance(share, (int, float)) or \
+                not 0.0 <= share <= 1.0:
+            raise ConfigError('random_start_speed', f'must be a share in [0, 1], got {share!r}')
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError('seed', f'must be an integer >= 0, got {self.seed!r}')
         if self.mode not in MODES:
@@ -167,7 +174,11 @@ class Simulator:
     def _start_state(self) -> RobotState:
         if self.config.random_start:
             x, y, theta = random_starts(self.grid, self.dyn, self.rng, 1)
-            return RobotState(float(x[0]), float(y[0]), float(theta[0]), 0.0)
+            speed = 0.0
+            share = self.config.random_start_speed
+            if share and self.rng.random() < share:
+                speed = float(self.rng.choice(speed_levels(self.dyn)[1:]))
+            return RobotState(float(x[0]), float(y[0]), float(theta[0]), speed)
         col, row = self.grid.initial_cell
         return RobotState(float(col), float(row), wrap_degrees(self.config.initial_theta_deg), 0.0)
 

@@ -58,17 +58,22 @@ class VectorSim:
 
     # -- episodes -------------------------------------------------------------------------
 
-    def reset(self, indices, x, y, theta_deg=90.0) -> np.ndarray:
-        """Place robots ``indices`` at (x, y) map coordinates with heading, speed 0.
+    def reset(self, indices, x, y, theta_deg=90.0, speed=0.0) -> np.ndarray:
+        """Place robots ``indices`` at (x, y) map coordinates with heading and speed (default
+        at rest; a speed must lie in [v_min, v_max]).
 
         Returns the start colour codes of those robots (-1 when the start cell is uncoloured).
         """
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        v = np.broadcast_to(np.asarray(speed, dtype=np.float64), idx.shape)
+        if ((v < self.dyn.v_min) | (v > self.dyn.v_max)).any():
+            raise ValueError(f'start speed must lie in [{self.dyn.v_min}, {self.dyn.v_max}], '
+                             f'got {v.min()}..{v.max()}')
         self.x[idx] = x
         self.y[idx] = y
         theta = np.broadcast_to(np.asarray(theta_deg, dtype=np.float64), idx.shape) % 360.0
         self.theta_deg[idx] = np.where(theta >= 360.0, 0.0, theta)
-        self.v[idx] = 0.0
+        self.v[idx] = v
         return self._codes[np.rint(self.y[idx]).astype(np.int64),
                            np.rint(self.x[idx]).astype(np.int64)].copy()
 
@@ -153,3 +158,13 @@ def random_starts(grid: GridMap, dyn: Dynamics, rng: np.random.Generator,
     table = np.array(cells, dtype=np.float64)
     theta = (heading * dyn.turn_deg) % 360.0
     return table[pick, 0], table[pick, 1], theta
+
+
+def speed_levels(dyn: Dynamics) -> np.ndarray:
+    """The speeds FORWARD reaches from rest, v_min first: v_min, then ``v + accel`` (rounded as
+    :meth:`VectorSim.step` rounds it) up to v_max -- the speeds a robot can really have."""
+    levels = [max(dyn.v_min, 0.0)]
+    while levels[-1] < dyn.v_max:
+        step = float(np.rint((levels[-1] + dyn.accel) * _SPEED_SCALE) / _SPEED_SCALE)
+        levels.append(min(step, dyn.v_max))
+    return np.array(levels)
