@@ -65,7 +65,8 @@ def test_lockstep_steps_colours_reset_and_bad_twists(ros_graph):
 
     response = g.call(reset, Trigger.Request())
     assert response.success
-    assert json.loads(response.message) == {'episode': 1, 'x': 2.0, 'y': 2.0, 'theta_deg': 90.0}
+    assert json.loads(response.message) == {'episode': 1, 'x': 2.0, 'y': 2.0, 'theta_deg': 90.0,
+                                            'v': 0.0}
     g.spin_until(lambda: len(odom) == 1 and len(colour) == 1, what='step 0')
     assert colour[0].data == ''
     first = odom[0]

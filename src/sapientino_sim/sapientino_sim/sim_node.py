@@ -225,7 +225,7 @@ class SimNode(Node):
         state = self.sim.state
         response.success = True
         response.message = json.dumps({'episode': self.sim.episode, 'x': state.x, 'y': state.y,
-                                       'theta_deg': state.theta_deg})
+                                       'theta_deg': state.theta_deg, 'v': state.v})
         return response
 
     def _publish_map(self) -> None:
