@@ -14,7 +14,11 @@ greedy one: where the two differ and how the network values the optimal route.
 with how many of them end *dithering*: the last 10 steps at rest on one spot, turning LEFT
 and RIGHT only (the time-out that the idle penalty does not see, since the heading changes).
 It also prints the largest greedy Q-value met along the way against the task's return bounds
-(crm_agent.return_bounds): values above them are a runaway no policy can realise. This is how
+(crm_agent.return_bounds): values above them are a runaway no policy can realise.
+``--coverage TOL`` (a checkpoint that holds its replay buffer: ``train_headless --save-buffer``)
+adds ``buf N/M`` to every step: N stored experiences of the step's DFA state lie within TOL of
+its features in every feature, M of them took the step's action -- whether the data ever taught
+the network about the states along a path (with ``--follow-plan``: the optimal one). This is how
 docs/crm_agent.md's diagnoses were made (a robot at rest whose idle actions tie with the
 moving ones; Q-values inflated above any possible return).
 """
@@ -47,9 +51,18 @@ def main(argv: list[str] | None = None) -> int:
                         help='planner position resolution, cells (with --follow-plan)')
     parser.add_argument('--failures', action='store_true',
                         help='list the failing evaluation starts and how many end dithering')
+    parser.add_argument('--coverage', type=float, default=None, metavar='TOL',
+                        help='per step, the stored experiences of its DFA state within TOL in '
+                             'every feature (a checkpoint saved with --save-buffer)')
     args = parser.parse_args(argv)
 
     checkpoint = load_checkpoint(args.checkpoint)
+    stored = None
+    if args.coverage is not None:
+        stored = checkpoint.learner.buffer.transitions()
+        if stored.size == 0:
+            parser.error(f'--coverage: {args.checkpoint} holds no replay buffer (train with '
+                         '--save-buffer)')
     task = Task.from_description(checkpoint.dfa_description)
     grid, dyn = load_map(args.map), Dynamics()
     x, y, theta = evaluation_starts(grid, dyn)
@@ -91,6 +104,10 @@ def main(argv: list[str] | None = None) -> int:
                 break
             line += f' plan {planned[step]}' + ('' if planned[step] == action else ' *')
             action = planned[step]
+        if stored is not None:
+            near = ((np.abs(stored.obs - obs[0]).max(axis=1) <= args.coverage)
+                    & (stored.dfa_state == u[0]))
+            line += f' buf {int(near.sum())}/{int((near & (stored.action == action)).sum())}'
         print(line)
         symbol = symbol_of_code[sim.step(np.array([action]))]
         done = bool(task.terminal[u[0], symbol[0]])

@@ -71,6 +71,7 @@ def test_dfa_wrapper_matches_the_task_step_by_step():
 
 
 def test_greedy_trace_follows_the_planner_to_the_goal(tmp_path):
+    from crm_agent.checkpoint import load_checkpoint
     from crm_agent.dqn import DQNConfig
     from crm_agent.headless_trainer import TrainerOptions, train
 
@@ -101,6 +102,30 @@ def test_greedy_trace_follows_the_planner_to_the_goal(tmp_path):
     assert 0 <= dithering <= len(failed) and summary.endswith('DFA states at the end: [0]')
     assert values.startswith('largest greedy Q along the evaluation: ')
     assert 'its return bound 0.99;' in values  # map1_easy: one decision state, Phi = 0
+    # --coverage: the stored experiences near each step of the planner's path.
+    trace = [sys.executable, str(ROOT / 'bench' / 'greedy_trace.py'), '--map', 'map1_easy',
+             '--follow-plan', '--resolution', '0.1']
+    proc = subprocess.run([*trace, str(checkpoint), '--coverage', '0.1'], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and 'holds no replay buffer' in proc.stderr
+    train(TrainerOptions(map='map1_easy', episodes=1, robots=1, max_episode_steps=10,
+                         eval_every=0, eval_starts=1, run_dir=str(tmp_path / 'kept'),
+                         save_buffer=True, tensorboard=False, quiet=True),
+          DQNConfig(learning_starts=0))
+    kept = tmp_path / 'kept' / 'checkpoints' / 'last.pt'
+    buffer = load_checkpoint(kept).learner.buffer.transitions()
+    assert buffer.size == 10
+    lines = {}
+    for tol in ('100', '0'):
+        proc = subprocess.run([*trace, str(kept), '--coverage', tol], cwd=ROOT,
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        lines[tol] = [line for line in proc.stdout.splitlines() if ' plan ' in line]
+    first_action = int(lines['100'][0].split(' plan ')[1].split()[0])
+    # every feature within 100: all ten experiences (one decision state), those of the action
+    assert lines['100'][0].endswith(f' buf 10/{int((buffer.action == first_action).sum())}')
+    # within 0: only exact matches, and the planner's path is not where this episode went
+    assert sum(line.endswith(' buf 0/0') for line in lines['0']) >= 14
 
 
 def test_greedy_trace_value_report_flags_values_above_the_return_bounds():
