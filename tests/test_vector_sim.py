@@ -91,6 +91,7 @@ def test_speed_levels_are_the_speeds_forward_reaches_from_rest():
         sim.step([1])                          # FORWARD along the open row
         reached.append(float(sim.v[0]))
     assert speed_levels(dyn).tolist() == sorted(set(reached)) == [0.0, 0.15, 0.3, 0.4]
+    assert speed_levels(Dynamics(v_min=0.25, v_max=0.4)).tolist() == [0.0, 0.25, 0.35, 0.4]
 
 
 def test_a_robot_placed_moving_goes_on_at_that_speed():
@@ -102,6 +103,8 @@ def test_a_robot_placed_moving_goes_on_at_that_speed():
     assert math.isclose(sim.x[0], 1.3) and sim.x[1] == 1.0
     with pytest.raises(ValueError, match=r'start speed must lie in \[0.0, 0.4\]'):
         sim.reset([0], 1.0, 0.0, 0.0, 0.5)
+    # at rest is always a valid start, even where the dynamics have a minimum speed
+    VectorSim(grid, Dynamics(v_min=0.2), 1).reset([0], 1.0, 0.0, 0.0)
 
 
 def test_bad_actions_are_refused():

@@ -60,13 +60,13 @@ class VectorSim:
 
     def reset(self, indices, x, y, theta_deg=90.0, speed=0.0) -> np.ndarray:
         """Place robots ``indices`` at (x, y) map coordinates with heading and speed (default
-        at rest; a speed must lie in [v_min, v_max]).
+        at rest; any other speed must lie in [v_min, v_max]).
 
         Returns the start colour codes of those robots (-1 when the start cell is uncoloured).
         """
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         v = np.broadcast_to(np.asarray(speed, dtype=np.float64), idx.shape)
-        if ((v < self.dyn.v_min) | (v > self.dyn.v_max)).any():
+        if ((v != 0.0) & ((v < self.dyn.v_min) | (v > self.dyn.v_max))).any():
             raise ValueError(f'start speed must lie in [{self.dyn.v_min}, {self.dyn.v_max}], '
                              f'got {v.min()}..{v.max()}')
         self.x[idx] = x
@@ -161,10 +161,10 @@ def random_starts(grid: GridMap, dyn: Dynamics, rng: np.random.Generator,
 
 
 def speed_levels(dyn: Dynamics) -> np.ndarray:
-    """The speeds FORWARD reaches from rest, v_min first: v_min, then ``v + accel`` (rounded as
-    :meth:`VectorSim.step` rounds it) up to v_max -- the speeds a robot can really have."""
-    levels = [max(dyn.v_min, 0.0)]
+    """Rest (0) and the speeds FORWARD reaches from it, one step after another: ``v + accel``
+    rounded and clipped to [v_min, v_max] as :meth:`VectorSim.step` does, up to v_max."""
+    levels = [0.0]
     while levels[-1] < dyn.v_max:
         step = float(np.rint((levels[-1] + dyn.accel) * _SPEED_SCALE) / _SPEED_SCALE)
-        levels.append(min(step, dyn.v_max))
+        levels.append(min(max(step, dyn.v_min), dyn.v_max))
     return np.array(levels)
