@@ -174,6 +174,21 @@ def test_realtime_mode_steps_on_a_timer_and_publishes_only_events(ros_graph):
     g.check_alive()
 
 
+def test_moving_random_starts_reach_the_odometry_of_step_0(ros_graph):
+    g = ros_graph
+    reset = g.node.create_client(Trigger, 'reset')   # before its server (RosHarness.call)
+    g.start_node('sim', 'sapientino_sim', 'sim_node', ros_args(params={
+        'map': 'map3_hard', 'mode': 'lockstep', 'random_start': True,
+        'random_start_speed': 1.0, 'seed': 3}))
+    odom = g.collect(Odometry, 'odom', STEP_QOS)
+    g.spin_until(lambda: g.node.count_publishers('odom') >= 1, what='odom publisher')
+    for episode in (1, 2, 3):
+        answer = json.loads(g.call(reset, Trigger.Request()).message)
+        assert answer['episode'] == episode and answer['v'] in (0.1, 0.2, 0.3, 0.4)
+        g.spin_until(lambda e=episode: len(odom) == e, what=f'step 0 of episode {episode}')
+        assert odom[-1].twist.twist.linear.x == answer['v']
+
+
 def test_invalid_start_parameters_exit_non_zero_naming_the_parameter(ros_graph):
     g = ros_graph
     procs = [
