@@ -130,7 +130,7 @@ class HeadlessTrainer:
         from automaton_monitor.task import Task
         from sapientino_sim.dynamics import Dynamics
         from sapientino_sim.maps import load_map
-        from sapientino_sim.vector_sim import VectorSim, speed_levels
+        from sapientino_sim.vector_sim import VectorSim
 
         if options.robots < 1 or options.episodes < 1 or options.max_episode_steps < 1:
             raise ValueError('robots, episodes and max_episode_steps must be positive')
@@ -165,7 +165,6 @@ class HeadlessTrainer:
         self.start_rng = np.random.default_rng([options.seed, 1])  # own stream for the starts
         # Start speeds from a stream of their own: the start cells and headings stay the same.
         self.speed_rng = np.random.default_rng([options.seed, 2])
-        self.speeds = speed_levels(self.dyn)
         self.log = RunLog(options.run_dir or None, options.tensorboard)
         self.checkpoint_dir = Path(options.run_dir) / 'checkpoints' if options.run_dir else None
 
@@ -193,10 +192,11 @@ class HeadlessTrainer:
         if not self.options.random_start:
             col, row = self.grid.initial_cell
             return np.array([float(col)]), np.array([float(row)]), np.array([90.0]), 0.0
+        from sapientino_sim.vector_sim import random_start_speed
+
         x, y, theta = self.sim.random_starts(self.start_rng, 1)
-        share = self.options.random_start_speed
-        moving = share and self.speed_rng.random() < share
-        return x, y, theta, float(self.speed_rng.choice(self.speeds[1:])) if moving else 0.0
+        return x, y, theta, random_start_speed(self.dyn, self.speed_rng,
+                                               self.options.random_start_speed)
 
     def _evaluate(self, wall_start: float) -> EvalResult:
         learner = self.learner

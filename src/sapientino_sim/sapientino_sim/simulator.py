@@ -14,7 +14,7 @@ from sapientino_sim.dynamics import (DEG2RAD, Dynamics, RobotState, command_from
                                      round_turn, start_event, step_command,
                                      wrap_degrees)
 from sapientino_sim.maps import GridMap, MapError, load_map
-from sapientino_sim.vector_sim import random_starts, speed_levels
+from sapientino_sim.vector_sim import random_start_speed, random_starts
 
 MODES = ('lockstep', 'realtime')
 #: Largest |linear.x| (m/s) passed on; anything larger is clipped to v_max by the dynamics
@@ -174,10 +174,7 @@ class Simulator:
     def _start_state(self) -> RobotState:
         if self.config.random_start:
             x, y, theta = random_starts(self.grid, self.dyn, self.rng, 1)
-            speed = 0.0
-            share = self.config.random_start_speed
-            if share and self.rng.random() < share:
-                speed = float(self.rng.choice(speed_levels(self.dyn)[1:]))
+            speed = random_start_speed(self.dyn, self.rng, self.config.random_start_speed)
             return RobotState(float(x[0]), float(y[0]), float(theta[0]), speed)
         col, row = self.grid.initial_cell
         return RobotState(float(col), float(row), wrap_degrees(self.config.initial_theta_deg), 0.0)

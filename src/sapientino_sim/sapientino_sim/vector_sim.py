@@ -168,3 +168,12 @@ def speed_levels(dyn: Dynamics) -> np.ndarray:
         step = float(np.rint((levels[-1] + dyn.accel) * _SPEED_SCALE) / _SPEED_SCALE)
         levels.append(min(max(step, dyn.v_min), dyn.v_max))
     return np.array(levels)
+
+
+def random_start_speed(dyn: Dynamics, rng: np.random.Generator, share: float) -> float:
+    """A random start's speed: with probability ``share`` one of the moving
+    :func:`speed_levels`, uniformly, else at rest (0 draws nothing from ``rng``); shared with
+    the node's simulator."""
+    if share and rng.random() < share:
+        return float(rng.choice(speed_levels(dyn)[1:]))
+    return 0.0
