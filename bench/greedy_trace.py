@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     for step in range(args.steps):
         obs = map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, checkpoint.extent)
-        q = checkpoint.learner.q_values(obs, u)[0]
+        q = checkpoint.learner.policy_values(obs, u)[0]
         action = int(q.argmax())
         line = (f'{step:4d} x={sim.x[0]:5.2f} y={sim.y[0]:5.2f} theta={sim.theta_deg[0]:4.0f} '
                 f'v={sim.v[0]:.2f} u={int(u[0])} q={np.round(q, 3)} -> {action}')
@@ -129,7 +129,7 @@ def report_failures(checkpoint, task, grid, dyn, x, y, theta, max_steps: int = 5
     greedy_q = {}
 
     def policy(obs, u):
-        q = checkpoint.learner.q_values(obs, u)
+        q = checkpoint.learner.policy_values(obs, u)
         greedy_q['now'] = q.max(axis=1)
         return q.argmax(axis=1)
 

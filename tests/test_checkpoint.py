@@ -38,6 +38,9 @@ def assert_same_learner(a: Learner, b: Learner) -> None:
         assert torch.equal(pa, pb), name
     for pa, pb in zip(a.target_net.parameters(), b.target_net.parameters()):
         assert torch.equal(pa, pb)
+    assert a.policy_net is not a.q_net  # the default averages: the resume must carry it
+    for pa, pb in zip(a.policy_net.parameters(), b.policy_net.parameters()):
+        assert torch.equal(pa, pb)
     assert (a.env_steps, a.updates, a.episodes) == (b.env_steps, b.updates, b.episodes)
     for x, y in zip(a.buffer.transitions(), b.buffer.transitions()):
         np.testing.assert_array_equal(x, y)

@@ -56,6 +56,10 @@ class DQNConfig:
     """gradient steps between target-network updates"""
     tau: float = 0.01
     """target update rate: 1.0 = hard copy, below 1 = Polyak averaging"""
+    policy_tau: float = 0.0005
+    """the greedy policy (evaluations, best.pt, greedy and real-time robots) acts with a Polyak
+    average of the online weights, moved this fraction towards them per gradient step (weight
+    averaging, Nikishin et al. 2018); 1 = act with the online weights themselves"""
     double_dqn: bool = True
     """pick the next action with the online network, value it with the target network"""
     advantage_learning: float = 0.2
@@ -86,7 +90,7 @@ class DQNConfig:
 
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
-    ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False}
+    ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0}
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad hyperparameter."""
@@ -99,7 +103,8 @@ class DQNConfig:
             ('buffer_size', self.buffer_size >= 1), ('learning_starts', self.learning_starts >= 0),
             ('train_every', self.train_every >= 1), ('gradient_steps', self.gradient_steps >= 0),
             ('target_update_every', self.target_update_every >= 1),
-            ('tau', 0.0 < self.tau <= 1.0), ('huber_delta', self.huber_delta > 0),
+            ('tau', 0.0 < self.tau <= 1.0), ('policy_tau', 0.0 < self.policy_tau <= 1.0),
+            ('huber_delta', self.huber_delta > 0),
             ('advantage_learning', 0.0 <= self.advantage_learning < 1.0),
             ('idle_penalty', self.idle_penalty >= 0.0),
             ('idle_tolerance', self.idle_tolerance >= 0.0),

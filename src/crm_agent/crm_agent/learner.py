@@ -1,10 +1,18 @@
 """The learner shared by ``agent_node`` and the headless trainer (no ROS here).
 
-It owns the online and target networks, the optimiser, the replay buffer, the exploration and
+It owns the online, target and policy networks, the optimiser, the replay buffer, the exploration and
 sampling random generator and the counters, and decides when to train: every ``train_every``
 environment steps (all robots together) it runs ``gradient_steps`` updates once
 ``learning_starts`` environment steps have been seen. Callers hand it observations for B robots
 at once and the experiences CRM made of their steps.
+
+Greedy actions come from the *policy network*, a Polyak average of the online weights
+(``config.policy_tau`` per gradient step; weight averaging as in Nikishin et al. 2018, "Improving
+Stability in Deep Reinforcement Learning with Weight Averaging"). The online network's greedy
+policy changes with every gradient step, so one evaluation can catch it on a bad step; the
+average acts like the online network of the last ~1/policy_tau updates. Exploration
+(epsilon-greedy training actions) and the TD targets still use the online and target networks.
+With ``policy_tau = 1`` the policy network is the online network itself.
 """
 
 from __future__ import annotations
@@ -38,6 +46,11 @@ class Learner:
             self.device)
         self.target_net = copy.deepcopy(self.q_net)
         self.target_net.requires_grad_(False)
+        if config.policy_tau < 1.0:
+            self.policy_net = copy.deepcopy(self.q_net)
+            self.policy_net.requires_grad_(False)
+        else:
+            self.policy_net = self.q_net
         # fused: one kernel for all parameters (several times faster on CPU for small nets).
         self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=config.learning_rate,
                                           fused=True)
@@ -49,6 +62,11 @@ class Learner:
                      if self.device.type == 'cpu' else None)
         if self.fast is not None:
             set_blas_threads(torch.get_num_threads())
+        self._policy_flat: np.ndarray | None = None
+        self._policy_views: dict[str, np.ndarray] | None = None
+        if self.fast is not None and self.policy_net is not self.q_net:
+            from crm_agent.network import flatten_parameters
+            self._policy_flat, self._policy_views = flatten_parameters(self.policy_net)
         self.env_steps = 0   # real environment steps, all robots together
         self.updates = 0     # gradient steps done
         self.episodes = 0    # finished training episodes (counted by the caller)
@@ -99,18 +117,32 @@ class Learner:
             u_t = torch.as_tensor(np.asarray(dfa_state, dtype=np.int64), device=self.device)
             return self.q_net(obs_t, u_t).cpu().numpy()
 
+    def policy_values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
+        """Q-values [B, n_actions] of the policy network, the one greedy actions follow."""
+        if self.policy_net is self.q_net:
+            return self.q_values(obs, dfa_state)
+        if self._policy_views is not None:
+            from crm_agent.network import numpy_forward
+            return numpy_forward(self._policy_views, np.asarray(obs, dtype=np.float32),
+                                 np.asarray(dfa_state, dtype=np.int64))[0]
+        with torch.no_grad():
+            obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+            u_t = torch.as_tensor(np.asarray(dfa_state, dtype=np.int64), device=self.device)
+            return self.policy_net(obs_t, u_t).cpu().numpy()
+
     def act(self, obs: np.ndarray, dfa_state: np.ndarray, greedy: bool = False) -> np.ndarray:
-        """Actions int64 [B] for B robots: epsilon-greedy on the current schedule, or greedy.
+        """Actions int64 [B] for B robots: epsilon-greedy on the online network's values, or
+        greedy on the policy network's (:meth:`policy_values`).
 
         Greedy calls do not touch the random generator, so evaluation does not change training.
         """
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.q_net.obs_dim)
+        if greedy:
+            return self.policy_values(obs, dfa_state).argmax(axis=1).astype(np.int64)
         actions = self.q_values(obs, dfa_state).argmax(axis=1).astype(np.int64)
-        if not greedy:
-            explore = self.rng.random(actions.shape[0]) < self.epsilon
-            random_actions = self.rng.integers(0, self.n_actions, size=actions.shape[0])
-            actions = np.where(explore, random_actions, actions)
-        return actions
+        explore = self.rng.random(actions.shape[0]) < self.epsilon
+        random_actions = self.rng.integers(0, self.n_actions, size=actions.shape[0])
+        return np.where(explore, random_actions, actions)
 
     def observe(self, experiences: Transitions, env_steps: int) -> list[UpdateInfo]:
         """Store experiences of ``env_steps`` real steps and train when the schedule says so."""
@@ -146,6 +178,7 @@ class Learner:
                 info = update(self.q_net, self.target_net, self.optimizer, batch, self.config,
                               self._bounds_t)
             self.updates += 1
+            self._average_policy()
             if self.updates % self.config.target_update_every == 0:
                 if fast is not None:
                     fast.update_target(self.config.tau)
@@ -156,6 +189,22 @@ class Learner:
             self.last_update = infos[-1]
         return infos
 
+    def _average_policy(self) -> None:
+        """policy <- policy + policy_tau * (online - policy), after every gradient step."""
+        if self.policy_net is self.q_net:
+            return
+        tau = self.config.policy_tau
+        if self._policy_flat is not None:
+            scratch = self.fast._scratch
+            np.subtract(self.fast.q_flat, self._policy_flat, out=scratch)
+            scratch *= np.float32(tau)
+            self._policy_flat += scratch
+        else:
+            with torch.no_grad():
+                for policy_param, param in zip(self.policy_net.parameters(),
+                                               self.q_net.parameters()):
+                    policy_param.lerp_(param, tau)
+
     # ---- checkpoint support: tensors, plain numbers and JSON strings only (weights-only load)
     def state_dict(self, include_buffer: bool = True) -> dict:
         state = {
@@ -164,6 +213,7 @@ class Learner:
             'seed': self.seed,
             'q_net': self.q_net.state_dict(),
             'target_net': self.target_net.state_dict(),
+            'policy_net': self.policy_net.state_dict(),
             'optimizer': self.optimizer.state_dict(),
             'counters': {'env_steps': self.env_steps, 'updates': self.updates,
                          'episodes': self.episodes},
@@ -181,6 +231,9 @@ class Learner:
                              f'{self.q_net.sizes()}')
         self.q_net.load_state_dict(state['q_net'])
         self.target_net.load_state_dict(state['target_net'])
+        if self.policy_net is not self.q_net:
+            # A checkpoint of a learner without averaging acts with its online weights.
+            self.policy_net.load_state_dict(state.get('policy_net', state['q_net']))
         self.optimizer.load_state_dict(state['optimizer'])
         if self.fast is not None:  # the load replaced the moment tensors: share them again
             self.fast.attach_optimizer_state()
