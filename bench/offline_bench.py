@@ -109,10 +109,16 @@ def main(argv: list[str] | None = None) -> int:
                    '--seed', str(args.seed), '--run-dir', str(run_dir), '--bag-dir',
                    str(bag_root), '--agent-param', 'record_transitions:=true']
         print('$', ' '.join(command), flush=True)
+        before = set(bag_root.iterdir()) if bag_root.is_dir() else set()
         start = time.monotonic()
         subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
         report['online_wall_s'] = round(time.monotonic() - start, 1)
-        (bag,) = sorted(bag_root.iterdir())
+        # --out may hold the bags of earlier runs: this run's is the one that is new.
+        new_bags = sorted(set(bag_root.iterdir()) - before)
+        if len(new_bags) != 1:
+            raise SystemExit(f'offline_bench: expected one new bag in {bag_root}, found '
+                             f'{len(new_bags)}')
+        (bag,) = new_bags
     else:
         bag, run_dir = args.bag, args.online_run
     report['bag'] = str(bag)
