@@ -55,14 +55,15 @@ def scripted_checkpoint(path, actions_by_state: dict[int, Action]):
     """A checkpoint for 'blue,green' on map2_easy whose greedy action depends on u only."""
     task = Task.from_task_string('blue,green')
     learner = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=2), seed=0)
-    net = learner.q_net
+    # Greedy actions come from the policy network (the online weights' average): script both.
     with torch.no_grad():
-        for p in net.parameters():
-            p.zero_()
-        net.b1.fill_(1.0)   # h1 = relu(0 * obs + 1) = 1 whatever the observation
-        net.b2.fill_(1.0)   # h2 = 1
-        for u, action in actions_by_state.items():
-            net.w_head[0, u, int(action)] = 1.0
+        for net in (learner.q_net, learner.policy_net):
+            for p in net.parameters():
+                p.zero_()
+            net.b1.fill_(1.0)   # h1 = relu(0 * obs + 1) = 1 whatever the observation
+            net.b2.fill_(1.0)   # h2 = 1
+            for u, action in actions_by_state.items():
+                net.w_head[0, u, int(action)] = 1.0
     return save_checkpoint(path, learner, task.to_description(), Extent(9, 4, 0.4), 'map2_easy',
                            {'source': 'test_realtime_eval (scripted)'}, include_buffer=False)
 
