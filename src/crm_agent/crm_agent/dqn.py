@@ -436,6 +436,13 @@ class NumpyDQN:
         scratch *= np.float32(step_size)
         self.q_flat -= scratch
 
+    def average_towards_online(self, flat: np.ndarray, tau: float) -> None:
+        """``flat <- flat + tau * (online - flat)`` for a flat buffer of this network's layout
+        (the learner's policy network, :func:`crm_agent.network.flatten_parameters`)."""
+        np.subtract(self.q_flat, flat, out=self._scratch)
+        self._scratch *= np.float32(tau)
+        flat += self._scratch
+
     def update_target(self, tau: float) -> None:
         """Hard copy (tau = 1) or Polyak averaging, on the flat buffers."""
         if tau >= 1.0:

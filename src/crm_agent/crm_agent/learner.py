@@ -112,10 +112,7 @@ class Learner:
         if self.fast is not None:
             return self.fast.q_values(np.asarray(obs, dtype=np.float32),
                                       np.asarray(dfa_state, dtype=np.int64))
-        with torch.no_grad():
-            obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
-            u_t = torch.as_tensor(np.asarray(dfa_state, dtype=np.int64), device=self.device)
-            return self.q_net(obs_t, u_t).cpu().numpy()
+        return self._torch_values(self.q_net, obs, dfa_state)
 
     def policy_values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
         """Q-values [B, n_actions] of the policy network, the one greedy actions follow."""
@@ -125,10 +122,14 @@ class Learner:
             from crm_agent.network import numpy_forward
             return numpy_forward(self._policy_views, np.asarray(obs, dtype=np.float32),
                                  np.asarray(dfa_state, dtype=np.int64))[0]
+        return self._torch_values(self.policy_net, obs, dfa_state)
+
+    def _torch_values(self, net: GatedExpertQNetwork, obs: np.ndarray,
+                      dfa_state: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
             u_t = torch.as_tensor(np.asarray(dfa_state, dtype=np.int64), device=self.device)
-            return self.policy_net(obs_t, u_t).cpu().numpy()
+            return net(obs_t, u_t).cpu().numpy()
 
     def act(self, obs: np.ndarray, dfa_state: np.ndarray, greedy: bool = False) -> np.ndarray:
         """Actions int64 [B] for B robots: epsilon-greedy on the online network's values, or
@@ -195,10 +196,7 @@ class Learner:
             return
         tau = self.config.policy_tau
         if self._policy_flat is not None:
-            scratch = self.fast._scratch
-            np.subtract(self.fast.q_flat, self._policy_flat, out=scratch)
-            scratch *= np.float32(tau)
-            self._policy_flat += scratch
+            self.fast.average_towards_online(self._policy_flat, tau)
         else:
             with torch.no_grad():
                 for policy_param, param in zip(self.policy_net.parameters(),
