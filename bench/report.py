@@ -31,6 +31,9 @@ def run_summary(record: dict) -> dict:
         'solved_env_steps': evals[solved_at]['env_steps'] if solved_at is not None else None,
         'first_solved_episode': first['episode'] if first else None,
         'first_solved_env_steps': first['env_steps'] if first else None,
+        # wall time from the start of training to the end of that evaluation (the runs'
+        # own clock: two runs shared the machine's two cores in the benchmarks)
+        'first_solved_wall_s': first.get('wall_s') if first else None,
         'best_success': best['success_rate'] if best else 0.0,
         'best_episode': best['episode'] if best else None,
         'final_success': last['success_rate'] if last else 0.0,
@@ -87,8 +90,8 @@ def results_markdown(records: list[dict], optima: dict[str, dict], maps: list[st
              '',
              '| map | configuration | seeds | episodes to solved | env steps to solved | '
              'first >= 95 % (episode) | best success | final success | fixed-start length '
-             '(final) | / optimum | wall s / run |',
-             '|---|---|---|---|---|---|---|---|---|---|---|']
+             '(final) | / optimum | wall s to first >= 95 % | wall s / run |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|']
     summaries: dict[tuple[str, str], list[dict]] = {}
     for name in maps:
         optimum = optima[name]['steps']
@@ -106,6 +109,8 @@ def results_markdown(records: list[dict], optima: dict[str, dict], maps: list[st
             episodes, _, _ = _censored(ss, 'solved_episode', 'budget_episodes')
             steps, _, _ = _censored(ss, 'solved_env_steps', 'budget_env_steps')
             firsts = [s['first_solved_episode'] for s in ss if s['first_solved_episode']]
+            first_walls = [s['first_solved_wall_s'] for s in ss
+                           if s['first_solved_wall_s'] is not None]
             lengths = [s['final_fixed_length'] for s in ss if s['final_fixed_length']]
             ratio = [x / optimum for x in lengths] if optimum else []
             fails = len(ss) - len(lengths)
@@ -115,7 +120,8 @@ def results_markdown(records: list[dict], optima: dict[str, dict], maps: list[st
                 f'{_spread(firsts) if firsts else "-"} ({len(firsts)}/{len(ss)}) | '
                 f'{_spread([100 * s["best_success"] for s in ss])} % | '
                 f'{_spread([100 * s["final_success"] for s in ss])} % | {length_cell} | '
-                f'{_spread(ratio, 2)} | {_spread([s["wall_s"] for s in ss])} |')
+                f'{_spread(ratio, 2)} | {_spread(first_walls, 1)} | '
+                f'{_spread([s["wall_s"] for s in ss])} |')
     lines += ['', '### Reference optimum (planner)', '',
               '| map | colours | fewest steps from the fixed start (upper bound) | '
               'kinematic lower bound | exact | resolution (cells) |', '|---|---|---|---|---|---|']

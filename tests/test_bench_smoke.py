@@ -46,6 +46,23 @@ def test_bench_rejects_an_unknown_map(tmp_path):
     assert "'nope' is not a seed map" in proc.stderr
 
 
+def test_run_summary_reports_the_wall_time_of_the_first_solved_evaluation():
+    from report import run_summary
+
+    def row(episode, solved, wall_s):
+        return {'episode': episode, 'env_steps': 100 * episode, 'success_rate': 1.0 if solved
+                else 0.5, 'mean_length': 40.0, 'fixed_start_success': True,
+                'fixed_start_length': 40, 'solved': solved, 'wall_s': wall_s}
+
+    record = {'evaluations': [row(10, False, 3.0), row(20, True, 7.5), row(30, False, 11.0),
+                              row(40, True, 15.0)], 'episodes': 40, 'env_steps': 4000}
+    summary = run_summary(record)
+    assert summary['first_solved_wall_s'] == 7.5   # the first >= 95 %, not the strict solve
+    assert summary['solved_episode'] == 40
+    record['evaluations'] = record['evaluations'][:1]
+    assert run_summary(record)['first_solved_wall_s'] is None
+
+
 def test_dfa_wrapper_matches_the_task_step_by_step():
     from automaton_monitor.task import Task
     from sb3_baseline import make_env
