@@ -67,3 +67,16 @@ def test_twist_uses_dt_and_turn():
 def test_action_numbering_matches_simulator():
     dynamics = pytest.importorskip('sapientino_sim.dynamics')
     assert {a.name: int(a) for a in Action} == {a.name: int(a) for a in dynamics.Action}
+
+
+def test_pose_from_features_inverts_map_state_features():
+    from crm_agent.features import map_state_features, pose_from_features
+
+    extent = Extent(14, 7, 0.4)
+    x = np.array([0.0, 3.25, 13.0, 6.5])
+    y = np.array([6.0, 2.0, 0.0, 3.49])
+    theta = np.array([0.0, 90.0, 210.0, 330.0])
+    v = np.array([0.0, 0.1, 0.4, 0.3])
+    back = pose_from_features(map_state_features(x, y, theta, v, extent), extent)
+    for got, want in zip(back, (x, y, theta, v)):
+        np.testing.assert_allclose(got, want, atol=2e-5)

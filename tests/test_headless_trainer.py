@@ -163,3 +163,28 @@ def test_bad_input_is_a_clear_error(args, message, capsys):
     assert main(args + ['--no-tensorboard', '--quiet']) == 2
     err = capsys.readouterr().err
     assert message in err and 'Traceback' not in err
+
+
+def test_checkpoints_keep_the_map_the_robots_learned_and_the_lookahead_uses_it(tmp_path):
+    from dataclasses import replace
+
+    grid = load_map('map1_easy')
+    result = train(TrainerOptions(map='map1_easy', episodes=6, robots=4, max_episode_steps=150,
+                                  eval_every=0, eval_starts=3, run_dir=str(tmp_path),
+                                  quiet=True, tensorboard=False, seed=1), TINY)
+    plain = load_checkpoint(result.last_checkpoint)
+    model = plain.map_model
+    assert model is not None and (model.walls == grid.blocked_grid).all()
+    assert plain.learner.lookahead is None  # TINY asks for none
+    task = Task.from_description(plain.dfa_description)
+    seen = model.symbols >= 0
+    assert seen.sum() > 5  # the robots entered cells
+    for row, col in zip(*np.nonzero(seen)):  # and what they learned is what the map says
+        assert model.symbols[row, col] == task.symbol_index(grid.colour_at(col, row))
+    looking = load_checkpoint(result.last_checkpoint, config=replace(TINY, lookahead=2))
+    assert looking.learner.lookahead is not None
+    assert (looking.learner.lookahead.model.symbols == model.symbols).all()
+    # Greedy evaluation through the lookahead runs and is deterministic.
+    act = lambda obs, u: looking.learner.act(obs, u, greedy=True)  # noqa: E731
+    first = evaluate(act, grid, task, n_random=5, max_steps=60)
+    assert first == evaluate(act, grid, task, n_random=5, max_steps=60)

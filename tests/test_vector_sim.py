@@ -113,3 +113,15 @@ def test_bad_actions_are_refused():
         sim.step([0, 1])
     with pytest.raises(ValueError, match='0..4'):
         sim.step([0, 1, 5])
+
+
+def test_a_model_s_own_event_codes_replace_the_map_s_colours():
+    grid = parse_map('|    |\n|    |\n|  y |\n', initial_cell=(2, 0))
+    codes = np.full((3, 4), -1, dtype=np.int64)
+    codes[1, 2] = 7
+    sim = VectorSim(grid, Dynamics(v_max=1.0), 1, codes=codes)
+    sim.reset([0], [2.0], [0.0], [270.0])
+    assert sim.step_command(0.0, 1.0).tolist() == [7]   # the model's code of cell (2, 1)
+    assert sim.step_command(0.0, 1.0).tolist() == [-1]  # the model knows no colour at (2, 2)
+    with pytest.raises(ValueError, match='codes must have shape'):
+        VectorSim(grid, Dynamics(), 1, codes=np.zeros((2, 2), dtype=np.int64))

@@ -9,7 +9,10 @@ JSON strings only. Contents:
   buffer (needed for an exact resume, not for evaluation);
 * ``dfa_description``: the monitor's DFA description JSON the agent was trained on (the task);
 * ``extent``: the map's width and height in cells and ``v_max`` (the feature scale);
-* ``map_name`` and ``metadata``: where it came from (free-form JSON).
+* ``map_name`` and ``metadata``: where it came from (free-form JSON);
+* ``map_model`` (when the trainer kept one): the walls and the task symbol of every cell a
+  robot entered, JSON (``crm_agent.lookahead.MapModel``), what greedy actions with
+  ``lookahead`` > 0 look ahead through.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import torch
 
 from crm_agent.features import Extent
 from crm_agent.learner import Learner
+from crm_agent.lookahead import MapModel, attach_lookahead
 from crm_agent.return_bounds import return_bounds
 
 FORMAT = 'crm_agent-checkpoint/1'
@@ -42,11 +46,12 @@ class Checkpoint:
     map_name: str
     metadata: dict
     path: Path | None = None
+    map_model: MapModel | None = None
 
 
 def save_checkpoint(path: str | Path, learner: Learner, dfa_description: dict, extent: Extent,
                     map_name: str = '', metadata: dict | None = None,
-                    include_buffer: bool = True) -> Path:
+                    include_buffer: bool = True, map_model: MapModel | None = None) -> Path:
     """Write atomically (temporary file, then rename) so a crash never leaves half a file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -58,6 +63,8 @@ def save_checkpoint(path: str | Path, learner: Learner, dfa_description: dict, e
         'map_name': str(map_name),
         'metadata': json.dumps(metadata or {}, sort_keys=True),
     }
+    if map_model is not None:
+        payload['map_model'] = json.dumps(map_model.to_dict())
     tmp = path.with_name(path.name + '.tmp')
     torch.save(payload, tmp)
     os.replace(tmp, path)
@@ -84,7 +91,13 @@ def load_checkpoint(path: str | Path, device: str | torch.device = 'cpu',
         extent = Extent.from_dict(json.loads(payload['extent']))
         metadata = json.loads(payload['metadata'])
         learner.set_return_bounds(return_bounds(description, learner.config.gamma))
+        map_model = (MapModel.from_dict(json.loads(payload['map_model']))
+                     if 'map_model' in payload else None)
+        if map_model is not None and learner.config.lookahead > 0:
+            from automaton_monitor.task import Task
+
+            attach_lookahead(learner, map_model, Task.from_description(description), extent)
     except (KeyError, ValueError, RuntimeError, TypeError) as exc:
         raise CheckpointError(f'checkpoint {path}: inconsistent contents ({exc})') from None
     return Checkpoint(learner, description, extent, str(payload.get('map_name', '')), metadata,
-                      path)
+                      path, map_model)

@@ -87,6 +87,14 @@ class DQNConfig:
     """exploration rate after the decay"""
     epsilon_decay_steps: int = 10_000
     """environment steps (all robots together) of the linear epsilon decay"""
+    lookahead: int = 0
+    """greedy actions look this many steps ahead through a model of the robot (the dynamics
+    contract, the occupancy map, the cells where colours were seen) and ask the policy network
+    only for the values at the ends (crm_agent.lookahead); 0 = plain greedy. Training actions
+    stay epsilon-greedy on the online network"""
+    lookahead_margin: float = 0.02
+    """the lookahead chooses only among first actions whose policy Q-value is within this of
+    the best (a trust region around the network's own choice)"""
 
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
@@ -112,6 +120,8 @@ class DQNConfig:
             ('epsilon_start', 0.0 <= self.epsilon_start <= 1.0),
             ('epsilon_end', 0.0 <= self.epsilon_end <= 1.0),
             ('epsilon_decay_steps', self.epsilon_decay_steps >= 0),
+            ('lookahead', 0 <= self.lookahead <= 6),
+            ('lookahead_margin', self.lookahead_margin >= 0.0),
         ]
         for name, ok in checks:
             if not ok:

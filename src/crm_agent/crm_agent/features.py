@@ -93,6 +93,18 @@ def map_state_features(x: np.ndarray, y: np.ndarray, theta_deg: np.ndarray, v: n
     return odometry_features_batch(x, y_ros, np.radians(theta_deg), v, extent)
 
 
+def pose_from_features(features: np.ndarray, extent: Extent
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The inverse of :func:`map_state_features`: ``[B, 6]`` -> (column, row, heading degrees in
+    [0, 360), speed) in simulator map coordinates, float64 (exact to float32 rounding)."""
+    f = np.asarray(features, dtype=np.float64).reshape(-1, OBS_DIM)
+    x = (f[:, 0] + 1.0) / 2.0 * max(extent.width - 1, 1)
+    y_ros = (f[:, 1] + 1.0) / 2.0 * max(extent.height - 1, 1)
+    theta = np.degrees(np.arctan2(f[:, 3], f[:, 2])) % 360.0
+    v = np.hypot(f[:, 4], f[:, 5]) * extent.v_max
+    return x, (extent.height - 1) - y_ros, theta, v
+
+
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
     """Heading (rad, in (-pi, pi]) of a pose quaternion (rotation about z of REP-103)."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

@@ -155,8 +155,19 @@ class HeadlessTrainer:
                                  f'{loaded.learner.n_dfa_states} DFA states, the task '
                                  f'{self.task_string!r} has {self.task.n_states}')
             self.learner = loaded.learner
+            loaded_model = loaded.map_model
         else:
             self.learner = Learner(OBS_DIM, self.task.n_states, config, options.seed)
+            loaded_model = None
+        # What the robots learn of the map as they go (the walls are the map's): greedy actions
+        # with config.lookahead > 0 look ahead through it; kept in every checkpoint.
+        from crm_agent.lookahead import MapModel, attach_lookahead
+
+        if loaded_model is not None and loaded_model.walls.shape == self.grid.blocked_grid.shape:
+            self.map_model = loaded_model
+        else:
+            self.map_model = MapModel.from_grid(self.grid)
+        attach_lookahead(self.learner, self.map_model, self.task, self.extent, self.dyn)
         self.learner.set_return_bounds(return_bounds(self.description, config.gamma))
         self.sim = VectorSim(self.grid, self.dyn, options.robots)
         # Colour code (-1 = none, else index into colour_names) -> task symbol (0 = no event).
@@ -219,7 +230,8 @@ class HeadlessTrainer:
             if self.checkpoint_dir is not None:
                 self.best_path = save_checkpoint(
                     self.checkpoint_dir / 'best.pt', learner, self.description, self.extent,
-                    self.options.map, self._metadata(row), include_buffer=False)
+                    self.options.map, self._metadata(row), include_buffer=False,
+                    map_model=self.map_model)
         if not self.options.quiet:
             recent = self.successes[-20:]
             elapsed = time.monotonic() - wall_start
@@ -264,7 +276,9 @@ class HeadlessTrainer:
             idx = np.flatnonzero(self.active)
             actions = np.full(n, int(Action.NOP), dtype=np.int64)
             actions[idx] = learner.act(obs[idx], self.u[idx])
+            old_x, old_y = sim.x[idx], sim.y[idx]
             symbol = self.symbol_of_code[sim.step(actions)]
+            self.map_model.observe(old_x, old_y, sim.x[idx], sim.y[idx], symbol[idx])
             next_obs = map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, self.extent)
             u, s = self.u[idx], symbol[idx]
             infos = learner.observe(crm_from_tables(obs[idx], u, actions[idx], next_obs[idx], s,
@@ -316,7 +330,8 @@ class HeadlessTrainer:
             last_path = save_checkpoint(self.checkpoint_dir / 'last.pt', learner,
                                         self.description, self.extent, self.options.map,
                                         self._metadata(self.evaluations[-1]),
-                                        include_buffer=self.options.save_buffer)
+                                        include_buffer=self.options.save_buffer,
+                                        map_model=self.map_model)
         solved_from = None
         for row in reversed(self.evaluations):
             if not row['solved']:

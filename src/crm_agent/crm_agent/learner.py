@@ -72,6 +72,10 @@ class Learner:
         self.episodes = 0    # finished training episodes (counted by the caller)
         self.last_update: UpdateInfo | None = None
         self.return_bounds: ReturnBounds | None = None
+        #: ``crm_agent.lookahead.Lookahead`` that greedy actions use when ``config.lookahead``
+        #: > 0 (set by the trainer or :func:`crm_agent.checkpoint.load_checkpoint`; a learner
+        #: without one acts plainly greedy).
+        self.lookahead = None
         self._bounds_t: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def set_return_bounds(self, bounds: ReturnBounds | None) -> None:
@@ -136,9 +140,13 @@ class Learner:
         greedy on the policy network's (:meth:`policy_values`).
 
         Greedy calls do not touch the random generator, so evaluation does not change training.
+        With ``config.lookahead`` > 0 and a :attr:`lookahead` attached, greedy actions come from
+        it (valued by the policy network).
         """
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.q_net.obs_dim)
         if greedy:
+            if self.lookahead is not None and self.config.lookahead > 0:
+                return self.lookahead.actions(self.policy_values, obs, dfa_state)
             return self.policy_values(obs, dfa_state).argmax(axis=1).astype(np.int64)
         actions = self.q_values(obs, dfa_state).argmax(axis=1).astype(np.int64)
         explore = self.rng.random(actions.shape[0]) < self.epsilon

@@ -31,7 +31,10 @@ class VectorSim:
     All robots start on ``grid.initial_cell`` with heading 90 and speed 0; use :meth:`reset`.
     """
 
-    def __init__(self, grid: GridMap, dyn: Dynamics | None = None, n: int = 1) -> None:
+    def __init__(self, grid: GridMap, dyn: Dynamics | None = None, n: int = 1,
+                 codes: np.ndarray | None = None) -> None:
+        """``codes``: the event code of every cell, int64 ``[rows, cols]`` (-1 = none), to
+        report instead of ``grid.colour_code_grid`` (a learner's own model of the map)."""
         if n < 1:
             raise ValueError(f'n must be >= 1, got {n}')
         self.grid = grid
@@ -47,7 +50,14 @@ class VectorSim:
         blocked = np.ones((grid.rows + 2, grid.cols + 2), dtype=bool)
         blocked[1:-1, 1:-1] = grid.blocked_grid
         self._blocked = blocked
-        self._codes = grid.colour_code_grid
+        if codes is None:
+            self._codes = grid.colour_code_grid
+        else:
+            codes = np.asarray(codes, dtype=np.int64)
+            if codes.shape != (grid.rows, grid.cols):
+                raise ValueError(f'codes must have shape ({grid.rows}, {grid.cols}), got '
+                                 f'{codes.shape}')
+            self._codes = codes
         self._turn = np.array([self.dyn.turn_deg if a == Action.LEFT else
                                -self.dyn.turn_deg if a == Action.RIGHT else 0.0
                                for a in Action])

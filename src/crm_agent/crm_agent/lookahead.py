@@ -1,0 +1,225 @@
+"""Greedy actions that look a few steps ahead through a model of the robot and its map (no ROS).
+
+Why: the plain greedy policy's paths on the three-colour maps enter a colour at a heading and
+speed from which the next step hits the border or a wall, stop and turn on the spot
+(docs/crm_agent.md, "Where the extra steps go"). The expert of the next DFA state values such
+arrivals right; the expert of the current state, which has to carry that value back one step,
+underestimates the arrivals it never tried. Looking ``horizon`` steps ahead computes the rewards
+of those steps exactly -- across the hand-over between experts -- and asks the network only for
+the values at the ends.
+
+The model (:class:`MapModel`):
+
+* the robot: the dynamics contract (``sapientino_sim.dynamics``, stepped by ``VectorSim``);
+* the walls: the occupancy map the robot is given (the simulator's ``map`` topic; the headless
+  trainer takes the same grid);
+* what entering a cell does to the task: learned, the task symbol seen when a robot entered the
+  cell (a cell never entered counts as no event).
+
+The choice (:meth:`Lookahead.actions`): among the first actions whose policy Q-value lies within
+``margin`` of the best one -- a trust region: away from the states the network was trained on its
+values can be too high, and a lookahead free to pick any action steers into them and can loop
+there -- the one whose best sequence of ``horizon`` actions scores most,
+``sum_k gamma^k (r_k - idle_penalty * idle_k) + gamma^horizon * max_a Q(s_horizon, a)``
+(nothing after a terminal step; ``idle_k`` = the step changed nothing, penalised as the
+learner's targets are).
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Callable
+
+import numpy as np
+
+from crm_agent.features import Extent, map_state_features, pose_from_features
+
+Values = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""Q-values ``[B, n_actions]`` of observations ``[B, 6]`` in DFA states ``[B]``."""
+
+NO_EVENT = 0
+UNSEEN = -1
+
+
+class MapModel:
+    """Walls (given) and the task symbol each cell's entry gives (learned); map coordinates.
+
+    ``walls`` bool ``[rows, cols]``; ``symbols`` int64 ``[rows, cols]``: ``UNSEEN`` (-1) for a
+    cell no robot has entered yet, ``NO_EVENT`` (0) or the task symbol its entry gave.
+    ``version`` counts the changes (a :class:`Lookahead` rebuilds its grid when it moves).
+    """
+
+    def __init__(self, walls: np.ndarray, symbols: np.ndarray | None = None) -> None:
+        self.walls = np.asarray(walls, dtype=bool)
+        if self.walls.ndim != 2 or self.walls.size == 0:
+            raise ValueError(f'map model walls must be a non-empty 2-D grid, got shape '
+                             f'{self.walls.shape}')
+        if symbols is None:
+            symbols = np.full(self.walls.shape, UNSEEN, dtype=np.int64)
+        self.symbols = np.array(symbols, dtype=np.int64)
+        if self.symbols.shape != self.walls.shape:
+            raise ValueError(f'map model symbols have shape {self.symbols.shape}, the walls '
+                             f'{self.walls.shape}')
+        if (self.symbols < UNSEEN).any():
+            raise ValueError('map model symbols must be >= -1')
+        self.version = 0
+
+    @property
+    def rows(self) -> int:
+        return self.walls.shape[0]
+
+    @property
+    def cols(self) -> int:
+        return self.walls.shape[1]
+
+    def observe(self, old_x, old_y, new_x, new_y, symbol) -> int:
+        """Learn from real steps (map coordinates before and after, the step's task symbol):
+        a step that ends in another cell tells what entering that cell gives. Returns how
+        many cells changed."""
+        old_col, old_row = np.rint(old_x).astype(np.int64), np.rint(old_y).astype(np.int64)
+        col, row = np.rint(new_x).astype(np.int64), np.rint(new_y).astype(np.int64)
+        symbol = np.broadcast_to(np.asarray(symbol, dtype=np.int64), col.shape)
+        entered = ((col != old_col) | (row != old_row)) & (col >= 0) & (col < self.cols) & (
+            row >= 0) & (row < self.rows)
+        col, row, symbol = col[entered], row[entered], symbol[entered]
+        changed = self.symbols[row, col] != symbol
+        if changed.any():
+            self.symbols[row[changed], col[changed]] = symbol[changed]
+            self.version += 1
+        return int(np.count_nonzero(changed))
+
+    def event_codes(self) -> np.ndarray:
+        """Per cell the code a step into it reports: its task symbol, -1 for none (unseen
+        cells included) -- ``VectorSim``'s ``codes``."""
+        return np.where(self.symbols > NO_EVENT, self.symbols, -1)
+
+    def to_dict(self) -> dict:
+        return {'walls': [''.join('#' if w else '.' for w in row) for row in self.walls],
+                'symbols': self.symbols.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> MapModel:
+        walls = data['walls']
+        if not walls or any(len(row) != len(walls[0]) or set(row) - {'#', '.'}
+                            for row in walls):
+            raise ValueError('map model walls must be equal-length rows of "#" and "."')
+        return cls(np.array([[c == '#' for c in row] for row in walls], dtype=bool),
+                   np.array(data['symbols'], dtype=np.int64))
+
+    @classmethod
+    def from_grid(cls, grid) -> MapModel:
+        """The walls of a ``sapientino_sim.maps.GridMap`` (what its ``map`` topic carries);
+        nothing learned yet."""
+        return cls(np.asarray(grid.blocked_grid, dtype=bool))
+
+
+class Lookahead:
+    """Greedy actions from an H-step lookahead through ``model`` (see the module docstring).
+
+    ``next_state``, ``reward``, ``terminal``: the task's tables ``[n_states, n_symbols]``.
+    """
+
+    def __init__(self, model: MapModel, next_state: np.ndarray, reward: np.ndarray,
+                 terminal: np.ndarray, extent: Extent, horizon: int, margin: float,
+                 gamma: float, idle_penalty: float = 0.0, dyn=None, n_actions: int = 5) -> None:
+        from sapientino_sim.dynamics import Dynamics
+
+        if horizon < 1:
+            raise ValueError(f'lookahead horizon must be >= 1, got {horizon}')
+        if margin < 0:
+            raise ValueError(f'lookahead margin must be >= 0, got {margin}')
+        if (model.cols, model.rows) != (extent.width, extent.height):
+            raise ValueError(f'map model is {model.cols} x {model.rows} cells, the extent '
+                             f'{extent.width} x {extent.height}')
+        self.model = model
+        self.next_state = np.asarray(next_state, dtype=np.int64)
+        self.reward = np.asarray(reward, dtype=np.float64)
+        self.terminal = np.asarray(terminal, dtype=bool)
+        self.extent = extent
+        self.horizon = int(horizon)
+        self.margin = float(margin)
+        self.gamma = float(gamma)
+        self.idle_penalty = float(idle_penalty)
+        self.dyn = dyn or Dynamics(v_max=extent.v_max)
+        self.n_actions = n_actions
+        # Every action sequence, row-major: sequences[j, k] = the k-th action of sequence j.
+        self.sequences = np.array(list(itertools.product(range(n_actions), repeat=horizon)),
+                                  dtype=np.int64)
+        self._grid = None
+        self._version = -1
+
+    def _walls_grid(self):
+        from sapientino_sim.maps import GridMap
+
+        if self._grid is None:
+            cells = tuple(''.join('#' if w else ' ' for w in row) for row in self.model.walls)
+            self._grid = GridMap(cells, self.model.cols, self.model.rows, initial_cell=(0, 0))
+        return self._grid
+
+    def pose(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The robots' poses from their features, snapped where float32 rounding would change
+        what the dynamics do next: headings within 1e-3 degrees of a multiple of the turn,
+        speeds within 1e-4 of a multiple of the acceleration, positions within 1e-5 of the
+        border onto it (a heading of 4e-7 degrees along the top border would cross it)."""
+        x, y, theta, v = pose_from_features(obs, self.extent)
+        dyn = self.dyn
+        snapped = np.round(theta / dyn.turn_deg) * dyn.turn_deg
+        theta = np.where(np.abs(theta - snapped) < 1e-3, snapped % 360.0, theta)
+        snapped = np.round(v / dyn.accel) * dyn.accel
+        v = np.where(np.abs(v - snapped) < 1e-4, np.round(snapped, 12), v)
+        v = np.clip(v, dyn.v_min, dyn.v_max)
+        for coord, top in ((x, self.extent.width - 1.0), (y, self.extent.height - 1.0)):
+            coord[np.abs(coord) < 1e-5] = 0.0
+            coord[np.abs(coord - top) < 1e-5] = top
+        return x, y, theta, v
+
+    def actions(self, values: Values, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
+        """Actions int64 ``[B]`` for observations ``[B, 6]`` in DFA states ``[B]``."""
+        from sapientino_sim.vector_sim import VectorSim
+
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, 6)
+        u = np.asarray(dfa_state, dtype=np.int64).reshape(-1)
+        n, n_seq = obs.shape[0], self.sequences.shape[0]
+        q_now = values(obs, u)
+        allowed = q_now >= q_now.max(axis=1, keepdims=True) - self.margin   # [B, A]
+        robot, seq = np.nonzero(allowed[:, self.sequences[:, 0]])           # candidate pairs
+        x, y, theta, v = self.pose(obs)
+        sim = VectorSim(self._walls_grid(), self.dyn, robot.shape[0],
+                        codes=self.model.event_codes())
+        sim.reset(np.arange(robot.shape[0]), x[robot], y[robot], theta[robot])
+        sim.v = v[robot].copy()  # any speed the odometry reports, as it is
+        eu = u[robot]
+        done = np.zeros(robot.shape[0], dtype=bool)
+        score = np.zeros(robot.shape[0])
+        discount = 1.0
+        for k in range(self.horizon):
+            before = (sim.x, sim.y, sim.theta_deg, sim.v)
+            codes = sim.step(np.where(done, 4, self.sequences[seq, k]))
+            symbol = np.where(codes >= 0, codes, NO_EVENT)
+            idle = ((sim.x == before[0]) & (sim.y == before[1]) & (sim.theta_deg == before[2])
+                    & (sim.v == before[3]))
+            step_reward = self.reward[eu, symbol] - self.idle_penalty * idle
+            score += np.where(done, 0.0, discount * step_reward)
+            ended = self.terminal[eu, symbol]
+            eu = np.where(done, eu, self.next_state[eu, symbol])
+            done |= ended
+            discount *= self.gamma
+        leaf = values(map_state_features(sim.x, sim.y, sim.theta_deg, sim.v, self.extent), eu)
+        score += np.where(done, 0.0, discount * leaf.max(axis=1))
+        table = np.full((n, n_seq), -np.inf)
+        table[robot, seq] = score
+        return self.sequences[table.argmax(axis=1), 0]
+
+
+def attach_lookahead(learner, model: MapModel | None, task, extent: Extent, dyn=None):
+    """Give ``learner`` the lookahead its ``config.lookahead`` asks for (``task``: an
+    ``automaton_monitor.task.Task``, its tables); ``None`` (plain greedy) when the config asks
+    for none or there is no model. Returns what was attached."""
+    config = learner.config
+    if config.lookahead <= 0 or model is None:
+        learner.lookahead = None
+    else:
+        learner.lookahead = Lookahead(model, task.next_state, task.reward, task.terminal,
+                                      extent, config.lookahead, config.lookahead_margin,
+                                      config.gamma, config.idle_penalty, dyn, learner.n_actions)
+    return learner.lookahead
