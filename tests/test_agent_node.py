@@ -267,3 +267,31 @@ def test_bad_parameters_fail_with_a_named_error(ros_graph, tmp_path):
     for agent, (_, message) in zip(agents, cases):
         assert agent.popen.wait(timeout=60) == 2
         assert message in agent.log_path.read_text(errors='replace')
+
+
+def test_a_lookahead_checkpoint_takes_the_same_greedy_path_through_the_graph(ros_graph, tmp_path):
+    from crm_agent.checkpoint import load_checkpoint
+    from crm_agent.evaluation import evaluate
+    from crm_agent.headless_trainer import TrainerOptions, train
+    from automaton_monitor.task import Task
+    from sapientino_sim.maps import load_map
+
+    result = train(TrainerOptions(map='map1_easy', episodes=30, robots=8, eval_every=0,
+                                  eval_starts=4, run_dir=str(tmp_path / 'h'), seed=0,
+                                  tensorboard=False, quiet=True), DQNConfig(lookahead=3))
+    loaded = load_checkpoint(result.last_checkpoint)
+    assert loaded.learner.lookahead is not None
+    fixed = evaluate(lambda obs, u: loaded.learner.act(obs, u, greedy=True), load_map('map1_easy'),
+                     Task.from_description(loaded.dfa_description), n_random=0, max_steps=60)
+    assert fixed.fixed_start_success, 'the headless policy should reach blue from the start'
+    g = ros_graph
+    _graph_with_recorders(g, {'map': 'map1_easy'}, task='blue')
+    agent = _start_agent(g, tmp_path, mode='eval', checkpoint=result.last_checkpoint,
+                         episodes=1, max_episode_steps=60, record_transitions=False)
+    code = _wait_exit(g, agent)
+    log = agent.log_path.read_text(errors='replace')
+    assert code == 0, log
+    assert 'look 3 steps ahead' in log
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['greedy_success_rate'] == 1.0
+    assert summary['mean_greedy_steps'] == fixed.fixed_start_length

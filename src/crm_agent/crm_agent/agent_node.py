@@ -329,6 +329,16 @@ class AgentNode(Node):
                                    f'hyperparameters are used)')
         else:
             self.learner = Learner(OBS_DIM, n_states, self.config, int(self.p['seed']))
+        if self.learner.config.lookahead > 0:
+            if self.learner.lookahead is not None:
+                self.get_logger().info(
+                    f'greedy actions look {self.learner.config.lookahead} steps ahead through '
+                    f'the checkpoint\'s map model')
+            else:
+                self.get_logger().warning(
+                    f'lookahead {self.learner.config.lookahead} needs a map model, which only '
+                    f'checkpoints of train_headless carry (training through the graph does '
+                    f'not learn one yet): greedy actions are plain greedy')
         try:  # the bounds of the monitor's reward, which may differ from the checkpoint's
             bounds = return_bounds(description, self.learner.config.gamma)
         except ValueError as error:
