@@ -150,10 +150,11 @@ def test_lockstep_training_through_dds_is_aligned_and_learns(ros_graph, tmp_path
     colours, odoms = _graph_with_recorders(g, {'map': 'map2_easy', 'random_start': True,
                                                'seed': 5})
     agent = _start_agent(g, tmp_path, episodes=3, max_episode_steps=80, learning_starts=40,
-                         batch_size=32, hidden=16, gradient_steps=1)
+                         batch_size=32, hidden=16, gradient_steps=1, lookahead=2)
     code = _wait_exit(g, agent)
     log = agent.log_path.read_text(errors='replace')
     assert code == 0, log
+    assert "look 2 steps ahead through the map topic's walls" in log
     run = tmp_path / 'run'
     summary = json.loads((run / 'summary.json').read_text())
     rows = list(csv.DictReader((run / 'transitions.csv').open()))
@@ -171,6 +172,19 @@ def test_lockstep_training_through_dds_is_aligned_and_learns(ros_graph, tmp_path
     assert 'return bounds per DFA state: 0: [-2, 0.99], 1: [-2.5, 0.49]' in log
     np.testing.assert_allclose(checkpoint.learner.return_bounds.high[:2], [0.99, 0.49],
                                atol=1e-6)
+    # The map model: the map topic's walls, and what entering each cell gave, learned from
+    # the monitor's records -- in agreement with the map wherever a robot went.
+    from sapientino_sim.maps import load_map
+
+    grid = load_map('map2_easy')
+    model = checkpoint.map_model
+    assert checkpoint.learner.lookahead is not None
+    assert (model.walls == grid.blocked_grid).all()
+    seen = np.argwhere(model.symbols >= 0)
+    assert len(seen) > 5
+    for row, col in seen:
+        want = task.symbol_index(grid.colour_at(col, row))
+        assert (task.next_state[:, model.symbols[row, col]] == task.next_state[:, want]).all()
     initial = Learner(OBS_DIM, task.n_states, checkpoint.learner.config, seed=3)
     assert not torch.equal(initial.q_net.w1, checkpoint.learner.q_net.w1)
     assert len(checkpoint.learner.buffer) == summary['replay_buffer']

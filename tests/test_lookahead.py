@@ -9,7 +9,8 @@ import pytest
 from automaton_monitor.task import Task
 from crm_agent.dqn import DQNConfig
 from crm_agent.features import Extent, map_state_features
-from crm_agent.lookahead import NO_EVENT, UNSEEN, Lookahead, MapModel, attach_lookahead
+from crm_agent.lookahead import (NO_EVENT, UNSEEN, Lookahead, MapModel, attach_lookahead,
+                                 symbol_of_table, walls_from_occupancy)
 from sapientino_sim.dynamics import Dynamics, RobotState, step
 from sapientino_sim.maps import load_map
 
@@ -150,3 +151,28 @@ def test_attach_follows_the_config():
     looking.act(obs, np.zeros(1, dtype=np.int64), greedy=True)
     looking.act(obs, np.zeros(1, dtype=np.int64))  # training actions do not look ahead
     assert calls == [1]
+
+
+def test_the_symbol_of_a_monitor_table_is_recovered_for_every_colour():
+    from crm_agent.crm import decision_states
+
+    task = Task.from_task_string('blue,red,green')
+    description = task.to_description()
+    decision = decision_states(task.n_states, description['accepting'], description['failure'])
+    for colour in (None, 'blue', 'red', 'green', 'yellow'):
+        table = np.array([[r.u_next, r.reward, r.terminal, r.success]
+                          for r in task.counterfactual(colour)], dtype=np.float64)
+        symbol = symbol_of_table(table, task.next_state, task.reward, decision)
+        # the recovered symbol acts like the colour's in every state
+        want = task.symbol_index(colour)
+        assert (task.next_state[:, symbol] == task.next_state[:, want]).all(), colour
+    other = np.zeros((task.n_states, 4))
+    other[:, 0] = 99
+    assert symbol_of_table(other, task.next_state, task.reward, decision) is None
+
+
+def test_walls_from_an_occupancy_grid_put_the_bottom_row_last():
+    data = [0, 100, 0,   # bottom row (row 1 of the map)
+            -1, 0, 100]  # top row (row 0)
+    walls = walls_from_occupancy(3, 2, data)
+    assert walls.tolist() == [[False, False, True], [False, True, False]]

@@ -28,6 +28,7 @@ import torch
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from crm_agent.crm import decision_states, parse_dfa_step
 from crm_agent.dqn import DQNConfig, field_help
+from crm_agent.lookahead import MapModel, attach_lookahead, walls_from_occupancy
 from crm_agent.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
 from crm_agent.learner import Learner
 from crm_agent.return_bounds import describe as describe_bounds
@@ -136,6 +137,8 @@ class AgentNode(Node):
 
         self.description: dict | None = None
         self.extent: Extent | None = None
+        self.map_walls: np.ndarray | None = None   # from the first robot's map topic
+        self.map_model: MapModel | None = None
         if self.p['map_width'] and self.p['map_height']:
             self.extent = Extent(int(self.p['map_width']), int(self.p['map_height']),
                                  float(self.p['v_max']))
@@ -260,6 +263,8 @@ class AgentNode(Node):
             self.get_logger().warning(f'{_topic(robot, "map")} resolution is '
                                       f'{msg.info.resolution} m; features assume 1 m cells',
                                       throttle_duration_sec=WARN_PERIOD_S)
+        if self.map_walls is None and len(msg.data) == extent.width * extent.height:
+            self.map_walls = walls_from_occupancy(extent.width, extent.height, msg.data)
         if self.extent is None:
             self.extent = extent
         elif (extent.width, extent.height) != (self.extent.width, self.extent.height):
@@ -329,16 +334,7 @@ class AgentNode(Node):
                                    f'hyperparameters are used)')
         else:
             self.learner = Learner(OBS_DIM, n_states, self.config, int(self.p['seed']))
-        if self.learner.config.lookahead > 0:
-            if self.learner.lookahead is not None:
-                self.get_logger().info(
-                    f'greedy actions look {self.learner.config.lookahead} steps ahead through '
-                    f'the checkpoint\'s map model')
-            else:
-                self.get_logger().warning(
-                    f'lookahead {self.learner.config.lookahead} needs a map model, which only '
-                    f'checkpoints of train_headless carry (training through the graph does '
-                    f'not learn one yet): greedy actions are plain greedy')
+        self._build_map_model(description)
         try:  # the bounds of the monitor's reward, which may differ from the checkpoint's
             bounds = return_bounds(description, self.learner.config.gamma)
         except ValueError as error:
@@ -359,7 +355,9 @@ class AgentNode(Node):
         self.agent = LockstepAgent(self.learner, decision, bool(self.p['crm']),
                                    int(self.p['max_episode_steps']), self.train,
                                    int(self.p['episodes']), int(self.p['eval_every']),
-                                   int(self.p['eval_episodes']), transition_log)
+                                   int(self.p['eval_episodes']), transition_log,
+                                   self.map_model, self.extent,
+                                   (self.task.next_state, self.task.reward))
         self.started_wall = time.monotonic()
         self.start_env_steps = self.learner.env_steps
         self.get_logger().info(
@@ -653,6 +651,29 @@ class AgentNode(Node):
 
     # -- the end ------------------------------------------------------------------------------
 
+    def _build_map_model(self, description: dict) -> None:
+        """The map model greedy actions look ahead through: the checkpoint's, or the walls of
+        the ``map`` topic with the colours still to be learned (as the robots enter cells)."""
+        from automaton_monitor.task import Task
+
+        self.task = Task.from_description(description)
+        shape = (self.extent.height, self.extent.width)
+        if self.checkpoint is not None and self.checkpoint.map_model is not None and (
+                self.checkpoint.map_model.walls.shape == shape):
+            self.map_model, source = self.checkpoint.map_model, "the checkpoint's map model"
+        elif self.map_walls is not None and self.map_walls.shape == shape:
+            self.map_model, source = MapModel(self.map_walls), 'the map topic\'s walls'
+        lookahead = self.learner.config.lookahead
+        if lookahead <= 0:
+            return
+        if self.map_model is None:
+            self.get_logger().warning(
+                f'lookahead {lookahead} needs the walls (the map topic) or a checkpoint with a '
+                f'map model; neither is here: greedy actions are plain greedy')
+            return
+        attach_lookahead(self.learner, self.map_model, self.task, self.extent)
+        self.get_logger().info(f'greedy actions look {lookahead} steps ahead through {source}')
+
     def save(self) -> Path | None:
         if self.learner is None or self.run_dir is None or not self.train:
             return None
@@ -661,7 +682,8 @@ class AgentNode(Node):
                                    'source': 'agent_node', 'crm': bool(self.p['crm']),
                                    'robots': self.robot_names,
                                    'episodes': self.learner.episodes},
-                               include_buffer=bool(self.p['save_buffer']))
+                               include_buffer=bool(self.p['save_buffer']),
+                               map_model=self.map_model)
 
     def finish(self, interrupted: bool = False) -> dict:
         """Save the checkpoint, write summary.json and the learning curve (no ROS needed)."""

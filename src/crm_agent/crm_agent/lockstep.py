@@ -179,7 +179,8 @@ class LockstepAgent:
 
     def __init__(self, learner, decision_states: np.ndarray, use_crm: bool,
                  max_episode_steps: int, train: bool, episodes: int, eval_every: int = 0,
-                 eval_episodes: int = 1, transition_log=None) -> None:
+                 eval_episodes: int = 1, transition_log=None, map_model=None,
+                 extent=None, task_tables=None) -> None:
         from crm_agent.crm import crm_from_rows
 
         self._crm_from_rows = crm_from_rows
@@ -196,6 +197,12 @@ class LockstepAgent:
         self.started_greedy = self.finished_greedy = 0
         self.pending_greedy = 0
         self.misaligned = 0                    # records whose u disagreed with ours (must be 0)
+        # crm_agent.lookahead.MapModel learned from every step (what entering a cell gives);
+        # the symbols come from the records' tables and ``task_tables`` = the task's
+        # (next_state, reward) arrays; ``extent`` turns features back into positions.
+        self.map_model = map_model if task_tables is not None and extent is not None else None
+        self.extent = extent
+        self.task_tables = task_tables
 
     # -- the episode schedule ----------------------------------------------------------------
 
@@ -250,6 +257,8 @@ class LockstepAgent:
                 self.decision_states, self.use_crm)
             if learn:
                 self.learner.observe(experiences, env_steps=1)
+            if self.map_model is not None:
+                self._learn_map(robot.last_odometry.features, step.odometry.features, record)
             if self.transition_log is not None:
                 self.transition_log({
                     'robot': robot.name, 'monitor_episode': record.episode, 'step': record.step,
@@ -272,6 +281,19 @@ class LockstepAgent:
         robot.last_odometry = step.odometry
         robot.last_action = action
         return Act(robot.name, action, step.odometry.v)
+
+    def _learn_map(self, features: np.ndarray, next_features: np.ndarray,
+                   record: DfaStepRecord) -> None:
+        from crm_agent.features import pose_from_features
+        from crm_agent.lookahead import symbol_of_table
+
+        next_state, reward = self.task_tables
+        symbol = symbol_of_table(record.table, next_state, reward, self.decision_states)
+        if symbol is None:
+            return
+        x0, y0, _, _ = pose_from_features(features, self.extent)
+        x1, y1, _, _ = pose_from_features(next_features, self.extent)
+        self.map_model.observe(x0, y0, x1, y1, symbol)
 
     def _finish(self, robot: RobotLockstep) -> dict:
         learner = self.learner

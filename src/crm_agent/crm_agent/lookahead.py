@@ -211,6 +211,28 @@ class Lookahead:
         return self.sequences[table.argmax(axis=1), 0]
 
 
+def symbol_of_table(table: np.ndarray, next_state: np.ndarray, reward: np.ndarray,
+                    decision: np.ndarray) -> int | None:
+    """The task symbol a step's counterfactual table (``dfa/step``: one row ``[u_next, reward,
+    terminal, success]`` per DFA state) shows, from the task's tables: the first symbol whose
+    next state and reward agree in every decision state; ``None`` when none does (a monitor
+    with other rules). Symbols that agree everywhere act alike, so the first one serves."""
+    table = np.asarray(table, dtype=np.float64)
+    decision = np.asarray(decision, dtype=np.int64)
+    want_next = np.rint(table[decision, 0]).astype(np.int64)[:, None]
+    agree = ((np.asarray(next_state)[decision] == want_next)
+             & np.isclose(np.asarray(reward)[decision], table[decision, 1][:, None], atol=1e-6))
+    match = np.flatnonzero(agree.all(axis=0))
+    return int(match[0]) if match.size else None
+
+
+def walls_from_occupancy(width: int, height: int, data) -> np.ndarray:
+    """Walls bool ``[rows, cols]`` in map coordinates (row 0 at the top) from an OccupancyGrid's
+    data (rows along +y_ros, bottom map row first; occupancy >= 50 = wall, -1 unknown = free)."""
+    grid = np.asarray(data, dtype=np.int64).reshape(height, width)
+    return grid[::-1] >= 50
+
+
 def attach_lookahead(learner, model: MapModel | None, task, extent: Extent, dyn=None):
     """Give ``learner`` the lookahead its ``config.lookahead`` asks for (``task``: an
     ``automaton_monitor.task.Task``, its tables); ``None`` (plain greedy) when the config asks
