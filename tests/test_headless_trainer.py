@@ -171,11 +171,12 @@ def test_checkpoints_keep_the_map_the_robots_learned_and_the_lookahead_uses_it(t
     grid = load_map('map1_easy')
     result = train(TrainerOptions(map='map1_easy', episodes=6, robots=4, max_episode_steps=150,
                                   eval_every=0, eval_starts=3, run_dir=str(tmp_path),
-                                  quiet=True, tensorboard=False, seed=1), TINY)
+                                  quiet=True, tensorboard=False, seed=1),
+                   replace(TINY, lookahead=0))
     plain = load_checkpoint(result.last_checkpoint)
     model = plain.map_model
     assert model is not None and (model.walls == grid.blocked_grid).all()
-    assert plain.learner.lookahead is None  # TINY asks for none
+    assert plain.learner.lookahead is None  # the run asked for none, the model is kept
     task = Task.from_description(plain.dfa_description)
     seen = model.symbols >= 0
     assert seen.sum() > 5  # the robots entered cells

@@ -138,7 +138,7 @@ def test_attach_follows_the_config():
     task = Task.from_task_string('blue')
     extent = Extent(grid.cols, grid.rows, 0.4)
     model = MapModel.from_grid(grid)
-    plain = Learner(6, task.n_states, DQNConfig(), 0)
+    plain = Learner(6, task.n_states, DQNConfig(lookahead=0), 0)
     assert attach_lookahead(plain, model, task, extent) is None and plain.lookahead is None
     looking = Learner(6, task.n_states, DQNConfig(lookahead=2), 0)
     assert attach_lookahead(looking, model, task, extent) is looking.lookahead
@@ -176,3 +176,10 @@ def test_walls_from_an_occupancy_grid_put_the_bottom_row_last():
             -1, 0, 100]  # top row (row 0)
     walls = walls_from_occupancy(3, 2, data)
     assert walls.tolist() == [[False, False, True], [False, True, False]]
+
+
+def test_runs_stored_before_the_lookahead_existed_stay_plain_greedy():
+    stored = DQNConfig().to_dict()
+    del stored['lookahead']
+    assert DQNConfig.from_stored(stored).lookahead == 0
+    assert DQNConfig().lookahead == 3

@@ -87,7 +87,7 @@ class DQNConfig:
     """exploration rate after the decay"""
     epsilon_decay_steps: int = 10_000
     """environment steps (all robots together) of the linear epsilon decay"""
-    lookahead: int = 0
+    lookahead: int = 3
     """greedy actions look this many steps ahead through a model of the robot (the dynamics
     contract, the occupancy map, the cells where colours were seen) and ask the policy network
     only for the values at the ends (crm_agent.lookahead); 0 = plain greedy. Training actions
@@ -98,7 +98,7 @@ class DQNConfig:
 
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
-    ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0}
+    ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0, 'lookahead': 0}
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad hyperparameter."""
