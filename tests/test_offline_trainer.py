@@ -215,6 +215,13 @@ def test_bag_to_relabelled_experiences_to_checkpoint(ros_graph, tmp_path, capsys
     assert (checkpoint.extent.width, checkpoint.extent.height) == (5, 3)
     summary = json.loads((out / 'summary.json').read_text())
     grid = parse_map(MAP_TEXT)
+    # The lookahead looks through the recorded map: its walls and its colours' symbols.
+    assert 'steps ahead through the recorded map' in printed
+    model = checkpoint.map_model
+    assert checkpoint.learner.lookahead is not None
+    assert (model.walls == grid.blocked_grid).all()
+    for col, row in grid.free_cells():
+        assert model.symbols[row, col] == task.symbol_index(grid.colour_at(col, row))
     result = evaluate(lambda o, u: checkpoint.learner.act(o, u, greedy=True), grid, task,
                       n_random=5, max_steps=50)
     assert result.to_dict()['success_rate'] == summary['evaluation']['success_rate']

@@ -45,6 +45,7 @@ import numpy as np
 import torch
 
 from crm_agent.checkpoint import save_checkpoint
+from crm_agent.lookahead import MapModel, attach_lookahead
 from crm_agent.crm import (CounterfactualTables, DfaStepRecord, concat_transitions,
                            crm_from_tables, decision_states, parse_dfa_step, tables_from_task)
 from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
@@ -642,6 +643,26 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
     grid = evaluation_map(options, dataset, options.bags[0]) if options.evaluate else None
     if options.evaluate and grid is None:
         say('  note: no map to evaluate on (no map topics in the bag and no --map)')
+    # The lookahead's model offline is the recorded map (walls from `map`, colours from
+    # `map_markers`) or --map: what every cell's entry gives the task, read off the map.
+    map_model = None
+    if grid is None and options.map == '' and dataset.map_text:
+        from sapientino_sim.maps import MapError, parse_map
+        try:
+            grid_for_model = parse_map(dataset.map_text, source=f'{options.bags[0]} (map topics)')
+        except MapError:
+            grid_for_model = None
+    else:
+        grid_for_model = grid
+    if grid_for_model is not None:
+        map_model = MapModel.from_grid(grid_for_model)
+        for col, row in grid_for_model.free_cells():
+            map_model.symbols[row, col] = task.symbol_index(grid_for_model.colour_at(col, row))
+        if attach_lookahead(learner, map_model, task, dataset.extent, dynamics) is not None:
+            say(f'  greedy actions look {config.lookahead} steps ahead through the recorded map')
+    elif config.lookahead > 0:
+        say('  note: no map for the lookahead (no map topics in the bag and no --map): greedy '
+            'actions are plain greedy')
     out = Path(options.out)
     checkpoints = out / 'checkpoints'
     evaluations: list[dict] = []
@@ -664,7 +685,7 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
             best_path = save_checkpoint(checkpoints / 'best.pt', learner, dataset.description,
                                         dataset.extent, options.map, {**metadata,
                                                                       'evaluation': row},
-                                        include_buffer=False)
+                                        include_buffer=False, map_model=map_model)
         return row
 
     last_info = None
@@ -681,7 +702,7 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
     last_path = save_checkpoint(checkpoints / 'last.pt', learner, dataset.description,
                                 dataset.extent, options.map, {**metadata,
                                                               'evaluation': evaluation},
-                                include_buffer=False)
+                                include_buffer=False, map_model=map_model)
     result = OfflineResult(info, learner.updates, round(wall, 3), evaluation, best,
                            str(last_path), str(best_path) if best_path else None, evaluations)
     summary = {'options': {f.name: getattr(options, f.name) for f in fields(options)},
