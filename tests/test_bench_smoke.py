@@ -227,3 +227,30 @@ def test_bench_dqn_overrides_reach_our_runs_and_guard_resume(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert 'epsilon_ned' in proc.stderr
+
+
+def test_lookahead_probe_at_horizon_0_is_the_plain_greedy_evaluation(tmp_path, capsys):
+    import lookahead_probe
+    from automaton_monitor.task import Task
+    from crm_agent.checkpoint import load_checkpoint
+    from crm_agent.dqn import DQNConfig
+    from crm_agent.evaluation import evaluate
+    from crm_agent.headless_trainer import TrainerOptions, train
+    from sapientino_sim.maps import load_map
+
+    result = train(TrainerOptions(map='map1_easy', episodes=4, robots=4, max_episode_steps=60,
+                                  eval_every=0, eval_starts=2, run_dir=str(tmp_path),
+                                  quiet=True, tensorboard=False),
+                   DQNConfig(hidden=16, batch_size=16, learning_starts=20, lookahead=0))
+    assert lookahead_probe.main([result.last_checkpoint, '--map', 'map1_easy', '--horizon', '0'
+                                 ]) == 0
+    row = json.loads(capsys.readouterr().out.splitlines()[0])
+    loaded = load_checkpoint(result.last_checkpoint)
+    plain = evaluate(lambda o, u: loaded.learner.act(o, u, greedy=True), load_map('map1_easy'),
+                     Task.from_description(loaded.dfa_description))
+    assert (row['success_rate'], row['fixed_start_length']) == (
+        round(plain.success_rate, 4), plain.fixed_start_length)
+    assert row['model'] == 'checkpoint'  # the trainer kept its map model
+    assert lookahead_probe.main([result.last_checkpoint, '--map', 'map1_easy', '--horizon', '2',
+                                 '--margin', 'inf', '--true-map']) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[0])['model'] == 'true map'
