@@ -106,6 +106,9 @@ def test_trained_policy_drives_a_third_party_robot_to_the_goal(ros_graph, tmp_pa
     g.spin_until(lambda: not agent.alive(), timeout=30, what='agent_node to end its episode')
     log = agent.log_path.read_text(errors='replace')
     assert agent.popen.returncode == 0, log
+    # This robot moves continuously between decisions (not the discrete-step model): the
+    # agent says it acts plainly greedy in real time.
+    assert 'real-time control: greedy actions are plain greedy' in log, log
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['mode'] == 'eval' and summary['greedy_success_rate'] == 1.0, summary
     # The robot stands on the green cell (column 8, row 3 = x 8, y 0): the 1 m square around

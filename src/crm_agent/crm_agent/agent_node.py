@@ -99,6 +99,9 @@ class AgentNode(Node):
         'accel': (0.1, 'speed change of FORWARD/BACKWARD, m/s'),
         'dt': (1.0, 'simulator step, s'),
         'record_transitions': (False, 'write every real transition to run_dir/transitions.csv'),
+        'realtime_lookahead': (False, 'real-time mode: greedy actions look ahead too (off: a '
+                               'robot moving between decisions is not the discrete-step model '
+                               'the lookahead steps through; plain greedy)'),
         'torch_threads': (1, 'torch CPU threads (1: small networks gain nothing from more)'),
     }
 
@@ -210,7 +213,8 @@ class AgentNode(Node):
                 raise ConfigError(f'parameter {name!r} must be a positive number, got '
                                   f'{p[name]!r}')
             p[name] = float(p[name])
-        for name in ('crm', 'lockstep', 'save_buffer', 'record_transitions'):
+        for name in ('crm', 'lockstep', 'save_buffer', 'record_transitions',
+                     'realtime_lookahead'):
             if not isinstance(p[name], bool):
                 raise ConfigError(f'parameter {name!r} must be true or false, got {p[name]!r}')
         if not isinstance(p['robots'], (list, tuple)) or not all(
@@ -664,14 +668,25 @@ class AgentNode(Node):
         elif self.map_walls is not None and self.map_walls.shape == shape:
             self.map_model, source = MapModel(self.map_walls), 'the map topic\'s walls'
         lookahead = self.learner.config.lookahead
+        self.learner.lookahead = None
         if lookahead <= 0:
+            return
+        if not self.p['lockstep'] and not self.p['realtime_lookahead']:
+            self.get_logger().info(
+                f'real-time control: greedy actions are plain greedy, not {lookahead} steps '
+                f'ahead (the robot moves between decisions, which the lookahead\'s discrete '
+                f'steps do not model; realtime_lookahead:=true looks ahead anyway)')
             return
         if self.map_model is None:
             self.get_logger().warning(
                 f'lookahead {lookahead} needs the walls (the map topic) or a checkpoint with a '
                 f'map model; neither is here: greedy actions are plain greedy')
             return
-        attach_lookahead(self.learner, self.map_model, self.task, self.extent)
+        from sapientino_sim.dynamics import Dynamics
+
+        dyn = Dynamics(turn_deg=float(self.p['turn_deg']), accel=float(self.p['accel']),
+                       v_max=float(self.p['v_max']), dt=float(self.p['dt']))
+        attach_lookahead(self.learner, self.map_model, self.task, self.extent, dyn)
         self.get_logger().info(f'greedy actions look {lookahead} steps ahead through {source}')
 
     def save(self) -> Path | None:
@@ -749,7 +764,16 @@ def _task_key(description: dict) -> tuple:
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
+    # Ctrl-C sets a flag that the spin loop checks between callbacks, instead of raising
+    # KeyboardInterrupt wherever Python happens to be -- inside rclpy's C++ take it surfaces
+    # as a RuntimeError or SystemError (seen in CI), and the checkpoint must still be saved.
+    import signal
+
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    sigint = []
+    previous_handler = signal.signal(signal.SIGINT, lambda signum, frame: sigint.append(signum))
     node = None
     code = 0
     interrupted = False
@@ -757,8 +781,9 @@ def main(args: list[str] | None = None) -> None:
         node = AgentNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not node.done:
+        while rclpy.ok() and not node.done and not sigint:
             executor.spin_once(timeout_sec=0.1)
+        interrupted = bool(sigint)
         code = node.exit_code
     except ConfigError as error:
         print(f'agent_node: {error}', file=sys.stderr)
@@ -784,6 +809,7 @@ def main(args: list[str] | None = None) -> None:
                           file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
+        signal.signal(signal.SIGINT, previous_handler)
     if code:
         sys.exit(code)
 
