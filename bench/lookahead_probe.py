@@ -20,20 +20,11 @@ import sys
 from dataclasses import replace
 
 
-def true_model(grid, task):
-    from crm_agent.lookahead import MapModel
-
-    model = MapModel.from_grid(grid)
-    for col, row in grid.free_cells():
-        model.symbols[row, col] = task.symbol_index(grid.colour_at(col, row))
-    return model
-
-
 def probe(path: str, map_name: str, horizon: int, margin: float, use_true_map: bool) -> dict:
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import load_checkpoint
     from crm_agent.evaluation import evaluate
-    from crm_agent.lookahead import attach_lookahead
+    from crm_agent.lookahead import MapModel, attach_lookahead
     from sapientino_sim.dynamics import Dynamics
     from sapientino_sim.maps import load_map
 
@@ -46,7 +37,7 @@ def probe(path: str, map_name: str, horizon: int, margin: float, use_true_map: b
     dyn = Dynamics(v_max=loaded.extent.v_max)
     model = loaded.map_model
     if use_true_map or model is None:
-        model = true_model(grid, task)
+        model = MapModel.from_grid(grid, task)
     attach_lookahead(loaded.learner, model, task, loaded.extent, dyn)
     result = evaluate(lambda obs, u: loaded.learner.act(obs, u, greedy=True), grid, task, dyn)
     return {'checkpoint': path, 'horizon': horizon, 'margin': margin,

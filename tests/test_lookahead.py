@@ -17,10 +17,7 @@ from sapientino_sim.maps import load_map
 
 def true_model(grid, task):
     """A model that has entered every cell: the map's walls and each cell's task symbol."""
-    model = MapModel.from_grid(grid)
-    for col, row in grid.free_cells():
-        model.symbols[row, col] = task.symbol_index(grid.colour_at(col, row))
-    return model
+    return MapModel.from_grid(grid, task)
 
 
 def linear_values(seed, n_states):

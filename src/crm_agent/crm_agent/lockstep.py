@@ -25,6 +25,8 @@ from enum import Enum
 import numpy as np
 
 from crm_agent.crm import DfaStepRecord
+from crm_agent.features import pose_from_features
+from crm_agent.lookahead import symbol_of_table
 
 
 class Phase(Enum):
@@ -284,9 +286,6 @@ class LockstepAgent:
 
     def _learn_map(self, features: np.ndarray, next_features: np.ndarray,
                    record: DfaStepRecord) -> None:
-        from crm_agent.features import pose_from_features
-        from crm_agent.lookahead import symbol_of_table
-
         next_state, reward = self.task_tables
         symbol = symbol_of_table(record.table, next_state, reward, self.decision_states)
         if symbol is None:

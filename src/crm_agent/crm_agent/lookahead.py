@@ -46,7 +46,8 @@ class MapModel:
 
     ``walls`` bool ``[rows, cols]``; ``symbols`` int64 ``[rows, cols]``: ``UNSEEN`` (-1) for a
     cell no robot has entered yet, ``NO_EVENT`` (0) or the task symbol its entry gave.
-    ``version`` counts the changes (a :class:`Lookahead` rebuilds its grid when it moves).
+    ``version`` counts the changes (a :class:`Lookahead` recomputes its event codes only when
+    it moves).
     """
 
     def __init__(self, walls: np.ndarray, symbols: np.ndarray | None = None) -> None:
@@ -107,10 +108,15 @@ class MapModel:
                    np.array(data['symbols'], dtype=np.int64))
 
     @classmethod
-    def from_grid(cls, grid) -> MapModel:
+    def from_grid(cls, grid, task=None) -> MapModel:
         """The walls of a ``sapientino_sim.maps.GridMap`` (what its ``map`` topic carries);
-        nothing learned yet."""
-        return cls(np.asarray(grid.blocked_grid, dtype=bool))
+        nothing learned yet -- or, given the ``automaton_monitor.task.Task``, every free cell's
+        symbol read off the map's colours (a recorded map, the true map of a probe)."""
+        model = cls(np.asarray(grid.blocked_grid, dtype=bool))
+        if task is not None:
+            for col, row in grid.free_cells():
+                model.symbols[row, col] = task.symbol_index(grid.colour_at(col, row))
+        return model
 
 
 class Lookahead:
@@ -146,6 +152,7 @@ class Lookahead:
         self.sequences = np.array(list(itertools.product(range(n_actions), repeat=horizon)),
                                   dtype=np.int64)
         self._grid = None
+        self._codes: np.ndarray | None = None
         self._version = -1
 
     def _walls_grid(self):
@@ -155,6 +162,12 @@ class Lookahead:
             cells = tuple(''.join('#' if w else ' ' for w in row) for row in self.model.walls)
             self._grid = GridMap(cells, self.model.cols, self.model.rows, initial_cell=(0, 0))
         return self._grid
+
+    def _event_codes(self) -> np.ndarray:
+        if self._version != self.model.version or self._codes is None:
+            self._codes = self.model.event_codes()
+            self._version = self.model.version
+        return self._codes
 
     def pose(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The robots' poses from their features, snapped where float32 rounding would change
@@ -185,7 +198,7 @@ class Lookahead:
         robot, seq = np.nonzero(allowed[:, self.sequences[:, 0]])           # candidate pairs
         x, y, theta, v = self.pose(obs)
         sim = VectorSim(self._walls_grid(), self.dyn, robot.shape[0],
-                        codes=self.model.event_codes())
+                        codes=self._event_codes())
         sim.reset(np.arange(robot.shape[0]), x[robot], y[robot], theta[robot])
         sim.v = v[robot].copy()  # any speed the odometry reports, as it is
         eu = u[robot]

@@ -45,7 +45,7 @@ import numpy as np
 import torch
 
 from crm_agent.checkpoint import save_checkpoint
-from crm_agent.lookahead import MapModel, attach_lookahead
+from crm_agent.lookahead import MapModel, attach_lookahead, walls_from_occupancy
 from crm_agent.crm import (CounterfactualTables, DfaStepRecord, concat_transitions,
                            crm_from_tables, decision_states, parse_dfa_step, tables_from_task)
 from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
@@ -140,15 +140,15 @@ def robot_namespaces(topics) -> list[str]:
 def map_text_from_messages(grid_msg, markers_msg) -> str:
     """The map in the ASCII format from the ``map`` OccupancyGrid and ``map_markers``.
 
-    Walls are cells of occupancy >= 50; each ADD marker (namespace = colour name) colours the
-    cell under its position. OccupancyGrid rows run along +y_ros (bottom map row first).
+    Walls are cells of occupancy >= 50 (:func:`crm_agent.lookahead.walls_from_occupancy`);
+    each ADD marker (namespace = colour name) colours the cell under its position.
     """
     from sapientino_sim.maps import BLANK, COLOUR_LEGEND, WALL
 
     width, height = int(grid_msg.info.width), int(grid_msg.info.height)
-    data = list(grid_msg.data)
-    cells = [[WALL if data[(height - 1 - row) * width + col] >= 50 else BLANK
-              for col in range(width)] for row in range(height)]
+    walls = walls_from_occupancy(width, height, list(grid_msg.data))
+    cells = [[WALL if walls[row, col] else BLANK for col in range(width)]
+             for row in range(height)]
     letters = {name: letter for letter, name in COLOUR_LEGEND.items()}
     for marker in (markers_msg.markers if markers_msg is not None else []):
         if marker.action != 0 or marker.ns not in letters:   # 0 = ADD
@@ -655,9 +655,7 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
     else:
         grid_for_model = grid
     if grid_for_model is not None:
-        map_model = MapModel.from_grid(grid_for_model)
-        for col, row in grid_for_model.free_cells():
-            map_model.symbols[row, col] = task.symbol_index(grid_for_model.colour_at(col, row))
+        map_model = MapModel.from_grid(grid_for_model, task)
         if attach_lookahead(learner, map_model, task, dataset.extent, dynamics) is not None:
             say(f'  greedy actions look {config.lookahead} steps ahead through the recorded map')
     elif config.lookahead > 0:
