@@ -640,22 +640,15 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
     learner.buffer.add_batch(dataset.experiences)
     learner.env_steps = dataset.real_steps
     learner.episodes = dataset.episodes
-    grid = evaluation_map(options, dataset, options.bags[0]) if options.evaluate else None
+    # The map: what evaluations run on and what the lookahead looks through (walls from `map`,
+    # colours from `map_markers`, or --map: every cell's entry read off the map).
+    map_grid = evaluation_map(options, dataset, options.bags[0])
+    grid = map_grid if options.evaluate else None
     if options.evaluate and grid is None:
         say('  note: no map to evaluate on (no map topics in the bag and no --map)')
-    # The lookahead's model offline is the recorded map (walls from `map`, colours from
-    # `map_markers`) or --map: what every cell's entry gives the task, read off the map.
     map_model = None
-    if grid is None and options.map == '' and dataset.map_text:
-        from sapientino_sim.maps import MapError, parse_map
-        try:
-            grid_for_model = parse_map(dataset.map_text, source=f'{options.bags[0]} (map topics)')
-        except MapError:
-            grid_for_model = None
-    else:
-        grid_for_model = grid
-    if grid_for_model is not None:
-        map_model = MapModel.from_grid(grid_for_model, task)
+    if map_grid is not None:
+        map_model = MapModel.from_grid(map_grid, task)
         if attach_lookahead(learner, map_model, task, dataset.extent, dynamics) is not None:
             say(f'  greedy actions look {config.lookahead} steps ahead through the recorded map')
     elif config.lookahead > 0:
