@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from sapientino_sim.dynamics import (Action, Dynamics, RobotState, command_from_twist, from_ros,
-                                     initial_state, start_event, step, step_command, to_ros)
+                                     heading_cos_sin, initial_state, start_event, step,
+                                     step_command, to_ros)
 from sapientino_sim.maps import SEED_MAPS, load_map, parse_map
 
 OPEN = parse_map('|     |\n|     |\n|     |\n', initial_cell=(2, 1))       # 5 x 3, no walls
@@ -174,3 +175,59 @@ def test_twist_path_reproduces_the_discrete_path_exactly(dt):
                 action, 0.0)
             b, eb = step_command(grid, dyn, b, *command_from_twist(dyn, linear_x, angular_z))
             assert (a, ea) == (b, eb)
+
+
+# Along each border, the heading that runs along it: (start state on the border, heading).
+# OPEN is 5 x 3: columns 0..4, rows 0..2. Row 0 is the top border (y = 0), column 0 the left.
+BORDER_RUNS = [
+    ('top, west', RobotState(3.0, 0.0, 180.0, 0.1), (-1, 0)),
+    ('top, east', RobotState(1.0, 0.0, 0.0, 0.1), (1, 0)),
+    ('bottom, west', RobotState(3.0, 2.0, 180.0, 0.1), (-1, 0)),
+    ('bottom, east', RobotState(1.0, 2.0, 0.0, 0.1), (1, 0)),
+    ('left, south', RobotState(0.0, 0.5, 270.0, 0.1), (0, 1)),
+    ('left, north', RobotState(0.0, 1.5, 90.0, 0.1), (0, -1)),
+    ('right, south', RobotState(4.0, 0.5, 270.0, 0.1), (0, 1)),
+    ('right, north', RobotState(4.0, 1.5, 90.0, 0.1), (0, -1)),
+]
+
+
+@pytest.mark.parametrize('name,start,direction', BORDER_RUNS, ids=[r[0] for r in BORDER_RUNS])
+@pytest.mark.parametrize('path', ['action', 'twist'])
+def test_a_robot_moving_along_a_border_keeps_its_speed(name, start, direction, path):
+    """Headings that are multiples of 90 degrees move exactly along an axis: sin(180 deg) =
+    1.2e-16 in floats must not count as crossing row 0 (nor cos(270 deg) column 0)."""
+    state = start
+    for _ in range(3):
+        if path == 'action':
+            state, _ = step(OPEN, DYN, state, Action.NOP)
+        else:
+            state, _ = step_command(OPEN, DYN, state, *command_from_twist(DYN, state.v, 0.0))
+        assert state.v == 0.1
+    dx, dy = direction
+    assert state.theta_deg == start.theta_deg
+    assert state.x == pytest.approx(start.x + 0.3 * dx, abs=1e-12)
+    assert state.y == pytest.approx(start.y + 0.3 * dy, abs=1e-12)
+    # Exactly on the border line, not a residue off it.
+    assert (state.x, state.y)[0 if dx == 0 else 1] == (start.x, start.y)[0 if dx == 0 else 1]
+
+
+def test_issue_reproduction_west_along_row_0_of_map2_easy():
+    grid = load_map('map2_easy')
+    state, _ = step(grid, DYN, RobotState(2.0, 0.0, 180.0, 0.1), Action.FORWARD)
+    assert state == RobotState(1.8, 0.0, 180.0, 0.2)
+    state, _ = step(grid, DYN, state, Action.NOP)
+    assert (state.x, state.y, state.v) == (pytest.approx(1.6), 0.0, 0.2)
+
+
+@pytest.mark.parametrize('theta,expected', [(0.0, (1.0, 0.0)), (90.0, (0.0, 1.0)),
+                                            (180.0, (-1.0, 0.0)), (270.0, (0.0, -1.0))])
+def test_axis_headings_have_exact_cos_and_sin(theta, expected):
+    assert heading_cos_sin(theta) == expected
+    cos, sin = heading_cos_sin(theta + 30.0)
+    rad = math.radians(theta + 30.0)
+    assert (cos, sin) == (math.cos(rad), math.sin(rad))
+
+
+def test_crossing_the_border_still_clamps_and_stops():
+    state, _ = step(OPEN, DYN, RobotState(0.05, 1.0, 180.0, 0.1), Action.NOP)
+    assert state == RobotState(0.0, 1.0, 180.0, 0.0)

@@ -125,3 +125,21 @@ def test_a_model_s_own_event_codes_replace_the_map_s_colours():
     assert sim.step_command(0.0, 1.0).tolist() == [-1]  # the model knows no colour at (2, 2)
     with pytest.raises(ValueError, match='codes must have shape'):
         VectorSim(grid, Dynamics(), 1, codes=np.zeros((2, 2), dtype=np.int64))
+
+
+@pytest.mark.parametrize('theta,x,y', [(180.0, 3.0, 0.0), (0.0, 1.0, 0.0), (180.0, 3.0, 2.0),
+                                       (0.0, 1.0, 2.0), (270.0, 0.0, 0.5), (90.0, 0.0, 1.5),
+                                       (270.0, 4.0, 0.5), (90.0, 4.0, 1.5)])
+def test_robots_moving_along_every_border_keep_their_speed(theta, x, y):
+    """The four axis headings on the four borders, as the scalar stepper (no loss of speed)."""
+    grid = parse_map('|     |\n|     |\n|     |\n')
+    dyn = Dynamics()
+    sim = VectorSim(grid, dyn, 1)
+    sim.reset([0], x, y, theta, speed=0.1)
+    state = RobotState(x, y, theta, 0.1)
+    for _ in range(3):
+        sim.step(np.array([4]))
+        state, _ = step(grid, dyn, state, 4)
+        assert (sim.x[0], sim.y[0], sim.theta_deg[0], sim.v[0]) == (state.x, state.y,
+                                                                  state.theta_deg, state.v)
+    assert sim.v[0] == 0.1

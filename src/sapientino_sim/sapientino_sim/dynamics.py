@@ -5,6 +5,8 @@ No ROS here. One step from state (x, y, theta_deg, v) with a command (dtheta_deg
 1. ``theta' = (theta + round9(dtheta_deg)) mod 360`` (kept in [0, 360));
 2. ``v' = clip(round12(v_cmd), v_min, v_max)``;
 3. candidate ``x* = x + v' dt cos(theta')``, ``y* = y - v' dt sin(theta')`` (90 deg = row 0);
+   at headings that are multiples of 90 degrees cos and sin are exactly 0 or +-1
+   (:func:`heading_cos_sin`), so the motion is exactly along an axis;
 4. **wall / outside**: if the cell of the candidate (cell index = coordinate rounded, halves to
    even) is a wall or lies outside the grid, the robot stays at (x, y) and ``v' = 0``;
 5. **border**: otherwise, if the candidate lies outside ``[0, cols-1] x [0, rows-1]``, each
@@ -113,6 +115,25 @@ def wrap_degrees(theta_deg: float) -> float:
     return 0.0 if theta >= 360.0 else theta
 
 
+#: cos and sin of the four axis headings 0, 90, 180, 270 degrees, exactly.
+_AXIS_COS_SIN = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
+
+
+def heading_cos_sin(theta_deg: float) -> tuple[float, float]:
+    """cos and sin of a heading in degrees, exact at the multiples of 90 degrees.
+
+    ``math.sin(pi)`` is 1.2e-16, not 0: a robot moving west along row 0 would get a candidate
+    ``y`` of -1.2e-17, which the border rule takes for a crossing (clamp, speed 0). The
+    original environment keeps moving there, and so does the contract: at 0, 90, 180 and 270
+    degrees the motion is exactly along an axis.
+    """
+    quarter, rest = divmod(theta_deg, 90.0)
+    if rest == 0.0:
+        return _AXIS_COS_SIN[int(quarter) % 4]
+    rad = theta_deg * DEG2RAD
+    return math.cos(rad), math.sin(rad)
+
+
 def round_turn(dtheta_deg: float) -> float:
     """The turn rounded to 1e-9 degree (``rint`` semantics, as numpy)."""
     return round(dtheta_deg * _TURN_SCALE) / _TURN_SCALE
@@ -132,10 +153,10 @@ def step_command(grid: GridMap, dyn: Dynamics, state: RobotState, dtheta_deg: fl
     """
     theta = wrap_degrees(state.theta_deg + round_turn(dtheta_deg))
     v = min(max(round_speed(v_cmd), dyn.v_min), dyn.v_max)
-    rad = theta * DEG2RAD
+    cos, sin = heading_cos_sin(theta)
     dist = v * dyn.dt
-    x = state.x + dist * math.cos(rad)
-    y = state.y - dist * math.sin(rad)
+    x = state.x + dist * cos
+    y = state.y - dist * sin
     col, row = round(x), round(y)
     if grid.is_blocked(col, row):
         return RobotState(state.x, state.y, theta, 0.0), None

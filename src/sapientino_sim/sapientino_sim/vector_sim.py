@@ -7,8 +7,9 @@ otherwise an index into ``grid.colour_names`` (every legend colour, sorted alpha
 blue, green, orange, pink, red, yellow).
 
 Exactness: numpy's vectorised ``cos``/``sin`` may differ from ``math.cos`` in the last bit, so
-the trigonometry is evaluated with :mod:`math` once per distinct heading (headings are few:
-multiples of ``turn_deg``) and gathered; everything else is IEEE arithmetic that numpy and
+the trigonometry is evaluated by :func:`~sapientino_sim.dynamics.heading_cos_sin` (exact at
+the axis headings) once per distinct heading (headings are few: multiples of ``turn_deg``) and
+gathered; everything else is IEEE arithmetic that numpy and
 Python perform identically.
 """
 
@@ -18,7 +19,8 @@ import math
 
 import numpy as np
 
-from sapientino_sim.dynamics import DEG2RAD, SPEED_DECIMALS, TURN_DECIMALS, Action, Dynamics
+from sapientino_sim.dynamics import (SPEED_DECIMALS, TURN_DECIMALS, Action, Dynamics,
+                                     heading_cos_sin)
 from sapientino_sim.maps import GridMap
 
 _TURN_SCALE = 10.0 ** TURN_DECIMALS
@@ -140,7 +142,7 @@ class VectorSim:
         return codes
 
     def _cos_sin(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """cos and sin of headings (degrees) computed with ``math`` per distinct heading."""
+        """cos and sin of headings (degrees), :func:`heading_cos_sin` per distinct heading."""
         values, inverse = np.unique(theta, return_inverse=True)
         trig = self._trig
         cos = np.empty(values.shape)
@@ -148,8 +150,7 @@ class VectorSim:
         for i, t in enumerate(values.tolist()):
             cs = trig.get(t)
             if cs is None:
-                rad = t * DEG2RAD
-                cs = trig[t] = (math.cos(rad), math.sin(rad))
+                cs = trig[t] = heading_cos_sin(t)
                 if len(trig) > 4096:  # continuous headings: keep the cache bounded
                     trig.clear()
             cos[i], sin[i] = cs
