@@ -63,7 +63,7 @@ def ros_rate(steps: int, crm: bool, workdir: Path, extra: dict) -> dict:
 
 
 def headless_rate(steps: int, robots: int, crm: bool, config) -> dict:
-    from crm_agent.headless_trainer import TrainerOptions, train
+    from sapientino_train.headless_trainer import TrainerOptions, train
 
     episode_steps = 250
     episodes = max(robots, steps // episode_steps)
@@ -76,7 +76,7 @@ def headless_rate(steps: int, robots: int, crm: bool, config) -> dict:
 
 
 def episodes_to_solved(seeds: int, episodes: int, config, robots: int) -> list[dict]:
-    from crm_agent.headless_trainer import TrainerOptions, train
+    from sapientino_train.headless_trainer import TrainerOptions, train
 
     rows = []
     for seed in range(seeds):

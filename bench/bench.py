@@ -5,7 +5,7 @@
         python bench/bench.py --maps map1_easy,map2_easy --seeds 3 --out bench_out'
 
 For every map and configuration it trains ``--seeds`` runs (seeds 0, 1, ...), evaluating the
-greedy policy every ``--eval-every`` training episodes on :mod:`crm_agent.evaluation`'s protocol
+greedy policy every ``--eval-every`` training episodes on :mod:`sapientino_train.evaluation`'s protocol
 (100 random starts + the fixed start). It writes into ``--out``:
 
 - ``runs/<map>_<config>_s<seed>.json``: each run's evaluations (``--resume`` skips runs whose
@@ -71,7 +71,7 @@ class Job:
 
 def target_episodes(map_name: str) -> int:
     """Issue 7's episode target: a tenth of the seed's (100 for 1-2 colours, 200 for 3-4)."""
-    from sapientino_sim.maps import SEED_TASKS
+    from sapientino_contract.maps import SEED_TASKS
 
     return 100 if len(SEED_TASKS[map_name]) <= 2 else 200
 
@@ -81,7 +81,7 @@ def run_job(job: Job) -> dict:
     import torch
 
     from crm_agent.dqn import DQNConfig
-    from crm_agent.headless_trainer import TrainerOptions, seed_task_string, train
+    from sapientino_train.headless_trainer import TrainerOptions, seed_task_string, train
 
     torch.set_num_threads(1)
     task_string = seed_task_string(job.map)
@@ -121,7 +121,7 @@ def _json_default(value):
 def planner_optima(maps: list[str], out: Path, resolution: float) -> dict[str, dict]:
     """Reference optimum from the fixed start per map (cached in ``out/planner.json``)."""
     from automaton_monitor.task import Task
-    from sapientino_sim.maps import SEED_TASKS, load_map
+    from sapientino_contract.maps import SEED_TASKS, load_map
     from sapientino_sim.planner import plan
 
     path = out / 'planner.json'
@@ -212,7 +212,7 @@ def kept_run_matches(job: Job) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from sapientino_sim.maps import SEED_TASKS
+    from sapientino_contract.maps import SEED_TASKS
 
     maps = [m.strip() for m in args.maps.split(',') if m.strip()]
     configs = [c.strip() for c in args.configs.split(',') if c.strip()]
@@ -229,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 1 or args.workers < 1:
         print('bench: --seeds and --workers must be >= 1', file=sys.stderr)
         return 2
-    from crm_agent.headless_trainer import TrainerOptions
+    from sapientino_train.headless_trainer import TrainerOptions
 
     share = TrainerOptions().random_start_speed if args.random_start_speed is None else \
         args.random_start_speed

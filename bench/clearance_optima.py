@@ -18,7 +18,7 @@ import time
 
 def main(argv: list[str] | None = None) -> int:
     from automaton_monitor.task import Task
-    from sapientino_sim.maps import SEED_TASKS, load_map
+    from sapientino_contract.maps import SEED_TASKS, load_map
     from sapientino_sim.planner import plan
 
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])

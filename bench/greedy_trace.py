@@ -4,7 +4,7 @@
         python bench/greedy_trace.py bench_out_al02/runs/map2_hard_crm_s0/checkpoints/last.pt \\
             --map map2_hard --start 0 --steps 40'
 
-``--start`` indexes the evaluation starts of :func:`crm_agent.evaluation.evaluation_starts`
+``--start`` indexes the evaluation starts of :func:`sapientino_train.evaluation.evaluation_starts`
 (0 = the map's fixed start, 1..100 = the random ones). One line per step: position, heading,
 speed, DFA state, the five Q-values (LEFT, FORWARD, RIGHT, BACKWARD, NOP) and the greedy action.
 ``--follow-plan`` steps the planner's shortest action sequence from that start instead (the
@@ -34,11 +34,11 @@ import numpy as np
 def main(argv: list[str] | None = None) -> int:
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import load_checkpoint
-    from crm_agent.evaluation import evaluation_starts
+    from sapientino_train.evaluation import evaluation_starts
     from crm_agent.features import map_state_features
-    from sapientino_sim.dynamics import Dynamics
-    from sapientino_sim.maps import load_map
-    from sapientino_sim.vector_sim import VectorSim
+    from sapientino_contract.dynamics import Dynamics
+    from sapientino_contract.maps import load_map
+    from sapientino_contract.vector_sim import VectorSim
 
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('checkpoint')
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     pick = slice(args.start, args.start + 1)
     planned = None
     if args.follow_plan:
-        from sapientino_sim.dynamics import RobotState
+        from sapientino_contract.dynamics import RobotState
         from sapientino_sim.planner import plan
 
         start_state = RobotState(float(x[args.start]), float(y[args.start]),
@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
 def report_failures(checkpoint, task, grid, dyn, x, y, theta, max_steps: int = 500,
                     tail: int = 10) -> int:
     """Every evaluation start at once; print the failing ones and classify their ends."""
-    from crm_agent.evaluation import rollouts
+    from sapientino_train.evaluation import rollouts
 
     n = x.shape[0]
     history = np.zeros((max_steps, n, 6))  # x, y, v, dfa state, action, greedy Q of every step

@@ -23,10 +23,10 @@ from dataclasses import replace
 def probe(path: str, map_name: str, horizon: int, margin: float, use_true_map: bool) -> dict:
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import load_checkpoint
-    from crm_agent.evaluation import evaluate
+    from sapientino_train.evaluation import evaluate
     from crm_agent.lookahead import MapModel, attach_lookahead
-    from sapientino_sim.dynamics import Dynamics
-    from sapientino_sim.maps import load_map
+    from sapientino_contract.dynamics import Dynamics
+    from sapientino_contract.maps import load_map
 
     stored = load_checkpoint(path)
     config = replace(stored.learner.config, lookahead=horizon,

@@ -6,7 +6,7 @@
    agent stored must come back with the same step, DFA state, action and features.
 3. ``train_offline`` learns from the bag alone (CRM on, and with ``--no-crm-too`` also off).
 4. The online agent's last checkpoint and the offline checkpoints get the same greedy evaluation
-   (``crm_agent.evaluation``: 100 random starts + the fixed start), printed as a table and
+   (``sapientino_train.evaluation``: 100 random starts + the fixed start), printed as a table and
    written to ``OUT/offline_bench.json``.
 
     bash -c 'source scripts/setup_env.sh && sapi_setup && \
@@ -28,8 +28,8 @@ import torch
 
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.crm import tables_from_task
-from crm_agent.evaluation import evaluate
-from crm_agent.offline_trainer import (build_dataset, episode_transitions, main as train_main,
+from sapientino_train.evaluation import evaluate
+from sapientino_train.offline_trainer import (build_dataset, episode_transitions, main as train_main,
                                        read_bag, relabel_episode)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def greedy(checkpoint_path: Path, map_name: str, max_steps: int) -> dict:
     """The greedy evaluation of a checkpoint on ``map_name`` (the online/offline yardstick)."""
     from automaton_monitor.task import Task
-    from sapientino_sim.maps import load_map
+    from sapientino_contract.maps import load_map
 
     checkpoint = load_checkpoint(checkpoint_path)
     task = Task.from_description(checkpoint.dfa_description)
@@ -51,7 +51,7 @@ def greedy(checkpoint_path: Path, map_name: str, max_steps: int) -> dict:
 def check_against_agent_log(bag: Path, transitions_csv: Path) -> dict:
     """Compare the bag's reconstruction with what agent_node logged for each real step."""
     from automaton_monitor.task import Task
-    from sapientino_sim.dynamics import Dynamics
+    from sapientino_contract.dynamics import Dynamics
 
     with transitions_csv.open() as stream:
         logged = {(int(r['monitor_episode']), int(r['step'])): r for r in csv.DictReader(stream)}

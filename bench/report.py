@@ -125,7 +125,7 @@ def results_markdown(records: list[dict], optima: dict[str, dict], maps: list[st
     lines += ['', '### Reference optimum (planner)', '',
               '| map | colours | fewest steps from the fixed start (upper bound) | '
               'kinematic lower bound | exact | resolution (cells) |', '|---|---|---|---|---|---|']
-    from sapientino_sim.maps import SEED_TASKS
+    from sapientino_contract.maps import SEED_TASKS
     for name in maps:
         o = optima[name]
         lines.append(f'| {name} | {", ".join(SEED_TASKS[name])} | {o["steps"]} | '

@@ -12,7 +12,7 @@ agent_node, every node its own process, lockstep DDS):
    for each N in ``--solve`` (default 1 4):
    training with random starts; the agent saves ``checkpoints/last.pt`` every
    ``--checkpoint-every`` training episodes and this script evaluates each new one with the
-   issue-7 protocol (:func:`crm_agent.evaluation.evaluate`: greedy, 100 fixed random starts plus
+   issue-7 protocol (:func:`sapientino_train.evaluation.evaluate`: greedy, 100 fixed random starts plus
    the map's start, headless, in this process). Reported: wall time from launching run.sh to
    the first checkpoint that is solved (>= 95 %), and the agent's env steps / episodes then.
    The evaluation shares the 2 cores with the run (it takes about 0.3 s per checkpoint).
@@ -89,7 +89,7 @@ def measure_rate(work: Path, robots: int, total_steps: int, max_steps: int, seed
 def evaluate_checkpoint(path: Path, grid, dyn) -> tuple[object, object]:
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import CheckpointError, load_checkpoint
-    from crm_agent.evaluation import evaluate
+    from sapientino_train.evaluation import evaluate
 
     try:
         checkpoint = load_checkpoint(path)
@@ -106,8 +106,8 @@ def measure_time_to_solve(work: Path, robots: int, max_episodes: int, max_steps:
                           agent_params: list[str], map_name: str = 'map2_easy') -> dict:
     import torch
 
-    from sapientino_sim.dynamics import Dynamics
-    from sapientino_sim.maps import load_map
+    from sapientino_contract.dynamics import Dynamics
+    from sapientino_contract.maps import load_map
 
     torch.set_num_threads(1)
     grid, dyn = load_map(map_name), Dynamics()

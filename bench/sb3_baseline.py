@@ -4,7 +4,7 @@ What a user would build instead of our agent: ``gymnasium.make('Sapientino-v0', 
 so that the observation is the same six odometry features our agent sees plus a one-hot of the
 DFA state, the reward is the same shaped reward (``automaton_monitor.task.Task``), the episode
 terminates on goal or failure and is truncated at the time limit (gymnasium's ``TimeLimit``, so
-SB3 bootstraps through truncations). Evaluation is ours (:func:`crm_agent.evaluation.evaluate`:
+SB3 bootstraps through truncations). Evaluation is ours (:func:`sapientino_train.evaluation.evaluate`:
 100 random starts + the fixed start), every ``eval_every`` finished training episodes.
 
 Hyperparameters (:data:`SB3_DQN_KWARGS`): the rl-baselines3-zoo DQN settings for LunarLander-v2,
@@ -23,7 +23,7 @@ import numpy as np
 
 from automaton_monitor.shaping import RewardSettings
 from automaton_monitor.task import Task
-from crm_agent.evaluation import EVAL_SEED, evaluate
+from sapientino_train.evaluation import EVAL_SEED, evaluate
 from crm_agent.features import OBS_DIM, Extent, map_state_features
 
 #: rl-baselines3-zoo hyperparams/dqn.yml, LunarLander-v2 (policy MlpPolicy).
@@ -100,7 +100,7 @@ def train_sb3(map_name: str, task_string: str, seed: int, episodes: int, eval_ev
               max_env_steps: int | None = None, **overrides: Any) -> dict:
     """Train SB3 DQN for ``episodes`` training episodes; evaluate every ``eval_every``.
 
-    Returns a dict shaped like ``crm_agent.headless_trainer.TrainResult.to_dict()`` (the keys the
+    Returns a dict shaped like ``sapientino_train.headless_trainer.TrainResult.to_dict()`` (the keys the
     benchmark reads: ``evaluations`` rows with ``episode``, ``env_steps``, ``success_rate``,
     ``mean_length``, ``fixed_start_success``, ``fixed_start_length``, ``solved``).
     """

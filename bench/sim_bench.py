@@ -31,8 +31,8 @@ def bench_core(steps: int, map_name: str) -> tuple[float, float]:
     import gymnasium
 
     import sapientino_sim  # noqa: F401  (registers Sapientino-v0)
-    from sapientino_sim.dynamics import Action, Dynamics, initial_state, step
-    from sapientino_sim.maps import load_map
+    from sapientino_contract.dynamics import Action, Dynamics, initial_state, step
+    from sapientino_contract.maps import load_map
 
     grid, dyn = load_map(map_name), Dynamics()
     actions = [Action(a) for a in np.random.default_rng(0).integers(0, 5, steps).tolist()]
@@ -52,9 +52,9 @@ def bench_core(steps: int, map_name: str) -> tuple[float, float]:
 
 def bench_vector(n: int, steps: int, map_name: str) -> float:
     """Robot-steps/s of VectorSim with n robots."""
-    from sapientino_sim.dynamics import Dynamics
-    from sapientino_sim.maps import load_map
-    from sapientino_sim.vector_sim import VectorSim
+    from sapientino_contract.dynamics import Dynamics
+    from sapientino_contract.maps import load_map
+    from sapientino_contract.vector_sim import VectorSim
 
     grid = load_map(map_name)
     sim = VectorSim(grid, Dynamics(), n)

@@ -21,7 +21,7 @@ import sys
 import torch
 
 from crm_agent.dqn import DQNConfig
-from crm_agent.headless_trainer import TrainerOptions, train
+from sapientino_train.headless_trainer import TrainerOptions, train
 
 
 def run(map_name: str, seed: int, episodes: int, opts: dict, cfg: dict) -> dict:

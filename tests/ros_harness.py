@@ -21,6 +21,8 @@ from rclpy.node import Node
 from sapientino_launch.process_group import ManagedProcess, ProcessGroup, tail
 from sapientino_launch.ros_domain import DomainLease
 
+SRC = Path(__file__).resolve().parent.parent / 'src'
+
 
 @dataclass
 class RosHarness:
@@ -36,8 +38,14 @@ class RosHarness:
         return self.group.env
 
     def start_node(self, name: str, package: str, executable: str,
-                   args: list[str] = ()) -> ManagedProcess:
-        return self.group.start_node(name, package, executable, list(args))
+                   args: list[str] = (), only_packages: set[str] | None = None
+                   ) -> ManagedProcess:
+        """``only_packages``: the workspace packages the process may find (its PYTHONPATH and
+        AMENT_PREFIX_PATH lose every other one), e.g. a deployable agent without the simulator."""
+        extra_env = None if only_packages is None else workspace_env_with_only(
+            self.env, only_packages)
+        return self.group.start_node(name, package, executable, list(args),
+                                     extra_env=extra_env)
 
     def start_python(self, name: str, script: str, args: list[str] = ()) -> ManagedProcess:
         return self.group.start_python(name, script, list(args))
@@ -101,6 +109,22 @@ class RosHarness:
         messages: list = []
         self.node.create_subscription(msg_type, topic, messages.append, qos)
         return messages
+
+
+def workspace_env_with_only(env: dict[str, str], packages: set[str]) -> dict[str, str]:
+    """PYTHONPATH and AMENT_PREFIX_PATH of ``env`` without the entries of workspace packages
+    (``ros_ws/build/<pkg>``, ``ros_ws/install/<pkg>``) not in ``packages``."""
+    workspace = {p.name for p in SRC.iterdir() if (p / 'package.xml').is_file()}
+    dropped = workspace - set(packages)
+
+    def keep(entry: str) -> bool:
+        parts = Path(entry).parts
+        return not any(part in dropped and parts[i - 1] in ('build', 'install')
+                       for i, part in enumerate(parts) if i)
+
+    return {name: os.pathsep.join(e for e in env.get(name, '').split(os.pathsep)
+                                  if e and keep(e))
+            for name in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
 
 
 def make_harness(lease: DomainLease, tmp_path: Path) -> RosHarness:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from crm_agent.crm import DfaStepRecord
+from sapientino_contract.dfa_step import DfaStep
 from crm_agent.dqn import DQNConfig
 from crm_agent.features import OBS_DIM, Extent, odometry_features
 from crm_agent.learner import Learner
@@ -34,7 +34,7 @@ def record(episode, step, u, event):
         v = NEXT.get(u_bar, {}).get(event, u_bar)
         table.append([v, 1.0 if v == 2 and u_bar != 2 else -0.01, float(v == 2), float(v == 2)])
     v = NEXT[u][event]
-    return DfaStepRecord(episode, step, u, v, table[u][1], v == 2, v == 2, np.array(table))
+    return DfaStep(episode, step, u, v, table[u][1], v == 2, v == 2, np.array(table))
 
 
 def odom(k):
@@ -174,7 +174,7 @@ def test_lockstep_training_through_dds_is_aligned_and_learns(ros_graph, tmp_path
                                atol=1e-6)
     # The map model: the map topic's walls, and what entering each cell gave, learned from
     # the monitor's records -- in agreement with the map wherever a robot went.
-    from sapientino_sim.maps import load_map
+    from sapientino_contract.maps import load_map
 
     grid = load_map('map2_easy')
     model = checkpoint.map_model
@@ -251,7 +251,7 @@ def test_ctrl_c_saves_the_checkpoint_and_exits_cleanly(ros_graph, tmp_path):
 
 
 def test_headless_checkpoint_drives_agent_node_in_eval_mode(ros_graph, tmp_path):
-    from crm_agent.headless_trainer import TrainerOptions, train
+    from sapientino_train.headless_trainer import TrainerOptions, train
 
     result = train(TrainerOptions(map='map2_easy', episodes=2, robots=2, max_episode_steps=30,
                                   eval_every=0, eval_starts=4, run_dir=str(tmp_path / 'h'),
@@ -285,10 +285,10 @@ def test_bad_parameters_fail_with_a_named_error(ros_graph, tmp_path):
 
 def test_a_lookahead_checkpoint_takes_the_same_greedy_path_through_the_graph(ros_graph, tmp_path):
     from crm_agent.checkpoint import load_checkpoint
-    from crm_agent.evaluation import evaluate
-    from crm_agent.headless_trainer import TrainerOptions, train
+    from sapientino_train.evaluation import evaluate
+    from sapientino_train.headless_trainer import TrainerOptions, train
     from automaton_monitor.task import Task
-    from sapientino_sim.maps import load_map
+    from sapientino_contract.maps import load_map
 
     result = train(TrainerOptions(map='map1_easy', episodes=30, robots=8, eval_every=0,
                                   eval_starts=4, run_dir=str(tmp_path / 'h'), seed=0,

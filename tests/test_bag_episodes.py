@@ -9,6 +9,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from sapientino_bag.episodes import episodes_from_messages, format_table
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
+from sapientino_contract.dfa_step import encode_dfa_step
 
 T0 = 1_700_000_000_000_000_000
 # (episode, colour of each step 0..n); the DFA accepts after red then blue
@@ -16,7 +17,10 @@ RUNS = [(0, ['', 'red', '', 'blue']), (1, ['green', '', ''])]
 
 
 def step_record(episode, step, success, reward):
-    return Float64MultiArray(data=[episode, step, 0, 1, reward, success, success])
+    # a two-state DFA: 0 -> 1 with this reward; state 1 absorbing
+    table = [(1, reward, success, success), (1, 0.0, success, success)]
+    return Float64MultiArray(data=encode_dfa_step(episode, step, 0, 1, reward, success, success,
+                                                  table))
 
 
 def recorded_run(folder):

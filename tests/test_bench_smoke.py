@@ -90,7 +90,7 @@ def test_dfa_wrapper_matches_the_task_step_by_step():
 def test_greedy_trace_follows_the_planner_to_the_goal(tmp_path):
     from crm_agent.checkpoint import load_checkpoint
     from crm_agent.dqn import DQNConfig
-    from crm_agent.headless_trainer import TrainerOptions, train
+    from sapientino_train.headless_trainer import TrainerOptions, train
 
     # Any checkpoint will do: --follow-plan steps the planner's actions whatever the network.
     train(TrainerOptions(map='map1_easy', episodes=1, robots=1, max_episode_steps=10,
@@ -234,9 +234,9 @@ def test_lookahead_probe_at_horizon_0_is_the_plain_greedy_evaluation(tmp_path, c
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import load_checkpoint
     from crm_agent.dqn import DQNConfig
-    from crm_agent.evaluation import evaluate
-    from crm_agent.headless_trainer import TrainerOptions, train
-    from sapientino_sim.maps import load_map
+    from sapientino_train.evaluation import evaluate
+    from sapientino_train.headless_trainer import TrainerOptions, train
+    from sapientino_contract.maps import load_map
 
     result = train(TrainerOptions(map='map1_easy', episodes=4, robots=4, max_episode_steps=60,
                                   eval_every=0, eval_starts=2, run_dir=str(tmp_path),

@@ -96,3 +96,28 @@ def test_bad_files_give_clear_errors(tmp_path):
     torch.save({'format': 'something-else'}, other)
     with pytest.raises(CheckpointError, match="not a crm_agent-checkpoint/1 file"):
         load_checkpoint(other)
+
+
+def test_the_dynamics_are_saved_and_an_old_checkpoint_loads_with_the_defaults(tmp_path):
+    from automaton_monitor.task import Task
+    from crm_agent.lookahead import MapModel
+    from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
+
+    task = Task.from_task_string('blue,green')
+    learner = Learner(6, task.n_states, DQNConfig(hidden=4, lookahead=1), seed=0)
+    model = MapModel(np.zeros((4, 9), dtype=bool))
+    other = Dynamics(turn_deg=45.0, accel=0.2, v_max=0.6, dt=0.5)
+    path = save_checkpoint(tmp_path / 'other.pt', learner, task.to_description(),
+                           Extent(9, 4, 0.6), map_model=model, dynamics=other)
+    loaded = load_checkpoint(path)
+    assert loaded.dynamics == other and loaded.learner.lookahead.dyn == other
+    # A checkpoint written before the field existed: the contract's defaults.
+    payload = torch.load(path, weights_only=True)
+    del payload['dynamics']
+    torch.save(payload, tmp_path / 'old.pt')
+    old = load_checkpoint(tmp_path / 'old.pt')
+    assert old.dynamics == DEFAULT_DYNAMICS and old.learner.lookahead.dyn == DEFAULT_DYNAMICS
+    payload['dynamics'] = '{"turn_deg": -1}'
+    torch.save(payload, tmp_path / 'bad.pt')
+    with pytest.raises(CheckpointError, match='bad.pt.*turn_deg'):
+        load_checkpoint(tmp_path / 'bad.pt')

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from crm_agent.crm import (CounterfactualTables, crm_from_rows, crm_from_tables,
-                           decision_states, parse_dfa_step)
+                           decision_states)
+from sapientino_contract.dfa_step import decode_dfa_step
 
 # A hand-made "blue then green, never red" DFA: 0 start, 1 blue seen, 2 goal, 3 failure.
 # Symbols: 0 = no event, 1 = blue, 2 = green, 3 = red.
@@ -79,7 +80,7 @@ def dfa_step_message(symbol, u, episode=3, step=17):
 @pytest.mark.parametrize('symbol,u', [(0, 0), (1, 0), (2, 1), (3, 1), (2, 0)])
 def test_rows_and_tables_agree(symbol, u, use_crm):
     obs, _, action, next_obs = steps(b=1)
-    record = parse_dfa_step(dfa_step_message(symbol, u), n_states=4)
+    record = decode_dfa_step(dfa_step_message(symbol, u), n_states=4)
     assert (record.episode, record.step, record.dfa_state) == (3, 17, u)
     from_rows = crm_from_rows(obs[0], int(action[0]), next_obs[0], record,
                               TABLES.decision_states, use_crm)
@@ -93,12 +94,12 @@ def test_rows_and_tables_agree(symbol, u, use_crm):
 def test_malformed_dfa_step_is_rejected_with_reason():
     good = dfa_step_message(1, 0)
     with pytest.raises(ValueError, match='expected 23'):
-        parse_dfa_step(good[:-1], n_states=4)
+        decode_dfa_step(good[:-1], n_states=4)
     bad = list(good)
     bad[3] = 7
     with pytest.raises(ValueError, match='outside 0..3'):
-        parse_dfa_step(bad, n_states=4)
+        decode_dfa_step(bad, n_states=4)
     bad = list(good)
     bad[4] = float('nan')
     with pytest.raises(ValueError, match='non-finite'):
-        parse_dfa_step(bad, n_states=4)
+        decode_dfa_step(bad, n_states=4)

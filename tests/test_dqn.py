@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from crm_agent.dqn import (DQNConfig, add_config_arguments, config_from_args, epsilon_at,
-                           field_help, learning_rate_at, td_target, update, update_target)
+from crm_agent.dqn import DQNConfig, epsilon_at, learning_rate_at, td_target, update, update_target
+from crm_agent.dqn_numpy import NumpyDQN
+from crm_agent.options import add_arguments, field_help, from_arguments
 from crm_agent.learner import Learner
 from crm_agent.network import GatedExpertQNetwork
 from crm_agent.replay_buffer import Batch, Transitions
@@ -154,14 +155,14 @@ def test_greedy_act_does_not_consume_randomness():
 
 
 def test_config_flags_have_docstring_help_and_round_trip():
-    helps = field_help()
+    helps = field_help(DQNConfig)
     assert set(helps) == set(DQNConfig().to_dict())
     assert 'Adam' in helps['learning_rate']
     parser = argparse.ArgumentParser()
-    add_config_arguments(parser)
-    args = parser.parse_args(['--learning-rate', '0.01', '--double-dqn', 'false',
+    add_arguments(parser, DQNConfig)
+    args = parser.parse_args(['--learning-rate', '0.01', '--no-double-dqn',
                               '--gradient-steps', '4'])
-    config = config_from_args(args)
+    config = from_arguments(DQNConfig, args)
     assert config.learning_rate == 0.01 and config.double_dqn is False
     assert config.gradient_steps == 4
     assert DQNConfig.from_dict(config.to_dict()) == config
@@ -188,8 +189,6 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
     changed nothing; with a tolerance, a sixth changed by noise below it), and with the
     bootstrapped value clipped to per-DFA-state return bounds (tight enough to bind)."""
     import copy
-
-    from crm_agent.dqn import NumpyDQN
 
     rng = np.random.default_rng(0)
     torch.manual_seed(0)
@@ -265,7 +264,6 @@ def test_learning_rate_decays_linearly_on_the_env_step_schedule():
 def test_advantage_learning_lowers_the_target_of_non_greedy_actions_by_alpha_times_the_gap():
     """Advantage learning (Bellemare et al. 2016): target = r + gamma Q'(s', a*) -
     alpha (max_b Q'(s, b) - Q'(s, a)); the greedy action's target is the plain one."""
-    from crm_agent.dqn import td_target
 
     torch.manual_seed(1)
     net = GatedExpertQNetwork(3, 2, 5, 4)
@@ -290,7 +288,6 @@ def test_advantage_learning_lowers_the_target_of_non_greedy_actions_by_alpha_tim
 def test_idle_penalty_lowers_only_the_targets_of_experiences_that_changed_nothing():
     """An experience whose next features and DFA state equal the current ones (NOP at rest)
     gets its target lowered by the penalty; a move, or a DFA change at the same pose, does not."""
-    from crm_agent.dqn import td_target
 
     torch.manual_seed(2)
     net = GatedExpertQNetwork(6, 3, 5, 4)
@@ -311,7 +308,6 @@ def test_idle_penalty_lowers_only_the_targets_of_experiences_that_changed_nothin
 def test_idle_tolerance_counts_odometry_noise_below_it_as_idle():
     """A real robot at rest reports slightly different features every step: with a
     tolerance the penalty still fires for changes up to it, and not for a real move."""
-    from crm_agent.dqn import td_target
 
     torch.manual_seed(3)
     net = GatedExpertQNetwork(6, 2, 5, 4)

@@ -1,14 +1,14 @@
-"""Robot dynamics against hand-computed steps (sapientino_sim.dynamics)."""
+"""Robot dynamics against hand-computed steps (sapientino_contract.dynamics)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from sapientino_sim.dynamics import (Action, Dynamics, RobotState, command_from_twist, from_ros,
+from sapientino_contract.dynamics import (Action, Dynamics, RobotState, command_from_twist, from_ros,
                                      heading_cos_sin, initial_state, start_event, step,
                                      step_command, to_ros)
-from sapientino_sim.maps import SEED_MAPS, load_map, parse_map
+from sapientino_contract.maps import SEED_MAPS, load_map, parse_map
 
 OPEN = parse_map('|     |\n|     |\n|     |\n', initial_cell=(2, 1))       # 5 x 3, no walls
 WALLED = parse_map('|     |\n|  #  |\n|     |\n')                         # wall at (2, 1)

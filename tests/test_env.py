@@ -8,8 +8,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sapientino_sim  # noqa: F401  (registers Sapientino-v0)
-from sapientino_sim.dynamics import Action, Dynamics, initial_state, step
-from sapientino_sim.maps import MapError, load_map
+from sapientino_contract.dynamics import Action, Dynamics, initial_state, step
+from sapientino_contract.maps import MapError, load_map
 
 
 def test_registered_on_import_and_passes_the_env_checker():

@@ -65,7 +65,7 @@ def test_twist_uses_dt_and_turn():
 
 
 def test_action_numbering_matches_simulator():
-    dynamics = pytest.importorskip('sapientino_sim.dynamics')
+    dynamics = pytest.importorskip('sapientino_contract.dynamics')
     assert {a.name: int(a) for a in Action} == {a.name: int(a) for a in dynamics.Action}
 
 

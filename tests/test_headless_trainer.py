@@ -1,4 +1,4 @@
-"""crm_agent.headless_trainer and crm_agent.evaluation: the fast path without ROS."""
+"""sapientino_train.headless_trainer and sapientino_train.evaluation: the fast path without ROS."""
 
 import csv
 import json
@@ -12,11 +12,11 @@ import torch
 from automaton_monitor.task import Task
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.dqn import DQNConfig
-from crm_agent.evaluation import EVAL_SEED, evaluate, evaluation_starts
+from sapientino_train.evaluation import EVAL_SEED, evaluate, evaluation_starts
 from crm_agent.features import Extent, odometry_features
-from crm_agent.headless_trainer import HeadlessTrainer, TrainerOptions, train
-from sapientino_sim.dynamics import Dynamics, RobotState, start_event, step, to_ros
-from sapientino_sim.maps import load_map
+from sapientino_train.headless_trainer import HeadlessTrainer, TrainerOptions, train
+from sapientino_contract.dynamics import Dynamics, RobotState, start_event, step, to_ros
+from sapientino_contract.maps import load_map
 
 torch.set_num_threads(1)
 
@@ -142,7 +142,7 @@ def test_learns_map1_easy(tmp_path):
 
 
 def test_cli_smoke_and_clear_errors(tmp_path):
-    run = [sys.executable, '-m', 'crm_agent.headless_trainer']
+    run = [sys.executable, '-m', 'sapientino_train.headless_trainer']
     ok = subprocess.run(run + ['--map', 'map1_easy', '--episodes', '2', '--robots', '2',
                                '--max-episode-steps', '20', '--eval-starts', '2',
                                '--hidden', '8', '--learning-starts', '5', '--no-tensorboard',
@@ -158,7 +158,7 @@ def test_cli_smoke_and_clear_errors(tmp_path):
                                           (['--task', 'F(purple'], 'purple'),
                                           (['--checkpoint', 'missing.pt'], 'missing.pt')])
 def test_bad_input_is_a_clear_error(args, message, capsys):
-    from crm_agent.headless_trainer import main
+    from sapientino_train.headless_trainer import main
 
     assert main(args + ['--no-tensorboard', '--quiet']) == 2
     err = capsys.readouterr().err

@@ -11,8 +11,8 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.features import Extent, map_state_features
 from crm_agent.lookahead import (NO_EVENT, UNSEEN, Lookahead, MapModel, attach_lookahead,
                                  symbol_of_table, walls_from_occupancy)
-from sapientino_sim.dynamics import Dynamics, RobotState, step
-from sapientino_sim.maps import load_map
+from sapientino_contract.dynamics import Dynamics, RobotState, step
+from sapientino_contract.maps import load_map
 
 
 def true_model(grid, task):

@@ -1,8 +1,8 @@
-"""The ASCII map parser, the seed maps and their error messages (sapientino_sim.maps)."""
+"""The ASCII map parser, the seed maps and their error messages (sapientino_contract.maps)."""
 
 import pytest
 
-from sapientino_sim.maps import (COLOUR_LEGEND, COLOUR_NAMES, SEED_MAPS, SEED_TASKS, GridMap,
+from sapientino_contract.maps import (COLOUR_LEGEND, COLOUR_NAMES, SEED_MAPS, SEED_TASKS, GridMap,
                                  MapError, load_map, parse_map)
 
 

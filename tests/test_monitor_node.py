@@ -9,7 +9,8 @@ from std_msgs.msg import Float64, Float64MultiArray, Int32, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from automaton_monitor.monitor import STEP_HEADER, StepRecord
+from automaton_monitor.monitor import StepRecord
+from sapientino_contract.dfa_step import HEADER_LENGTH as STEP_HEADER
 from automaton_monitor.task import Task
 from sapientino_launch.process_group import ros_args, tail
 

@@ -18,9 +18,9 @@ import torch
 
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.crm import tables_from_task
-from crm_agent.evaluation import evaluate
+from sapientino_train.evaluation import evaluate
 from crm_agent.features import yaw_from_quaternion
-from crm_agent.offline_trainer import (OfflineError, RecordedEpisode, RecordedStep,
+from sapientino_train.offline_trainer import (OfflineError, RecordedEpisode, RecordedStep,
                                        action_from_twist, build_dataset, episode_transitions,
                                        main, read_bag, relabel_episode)
 from crm_agent.twist import Action, TwistCommand, action_to_twist
@@ -141,8 +141,8 @@ def record_bag(g, tmp_path):
 def test_bag_to_relabelled_experiences_to_checkpoint(ros_graph, tmp_path, capsys):
     from automaton_monitor.monitor import StepRecord
     from automaton_monitor.task import Task
-    from sapientino_sim.dynamics import Dynamics
-    from sapientino_sim.maps import parse_map
+    from sapientino_contract.dynamics import Dynamics
+    from sapientino_contract.maps import parse_map
 
     bag, map_path, live_steps = record_bag(ros_graph, tmp_path)
     ros_graph.group.stop()
@@ -243,10 +243,10 @@ def test_bad_bags_give_one_line_errors(tmp_path, capsys):
 def test_transitions_stop_at_the_goal_and_skip_incomplete_steps():
     """Synthetic episode: records after the goal (absorbing rows) give no experiences."""
     from automaton_monitor.task import Task
-    from crm_agent.crm import parse_dfa_step
+    from sapientino_contract.dfa_step import decode_dfa_step
     from crm_agent.features import Extent
-    from crm_agent.offline_trainer import OdometrySample
-    from sapientino_sim.dynamics import Dynamics
+    from sapientino_train.offline_trainer import OdometrySample
+    from sapientino_contract.dynamics import Dynamics
 
     task = Task.from_task_string('blue')
     tables = tables_from_task(task)
@@ -258,7 +258,7 @@ def test_transitions_stop_at_the_goal_and_skip_incomplete_steps():
         for r in task.counterfactual(colour or None):
             data += [r.u_next, r.reward, r.terminal, r.success]
         odom = None if k == 1 else OdometrySample(2.0, 0.0, math.pi / 2, 0.0)
-        steps.append(RecordedStep(parse_dfa_step(data, task.n_states), odom, colour,
+        steps.append(RecordedStep(decode_dfa_step(data, task.n_states), odom, colour,
                                   action_to_twist(Action.FORWARD, 0.0)))
         u = row.u_next
     episode = RecordedEpisode('synthetic', '/', 1, steps)

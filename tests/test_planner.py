@@ -8,8 +8,8 @@ Hand computations use the dynamics of the design brief: FORWARD from rest moves 
 import pytest
 
 from automaton_monitor.task import Task
-from sapientino_sim.dynamics import Action, Dynamics, RobotState
-from sapientino_sim.maps import load_map, parse_map
+from sapientino_contract.dynamics import Action, Dynamics, RobotState
+from sapientino_contract.maps import load_map, parse_map
 from sapientino_sim.planner import (
     clearance_of, kinematic_lower_bound, plan, steps_to_cover, verify_plan)
 

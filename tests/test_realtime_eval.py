@@ -18,6 +18,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -35,9 +38,14 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.features import OBS_DIM, Extent
 from crm_agent.learner import Learner
 from crm_agent.lockstep import Odometry as AgentOdometry
+from crm_agent.lookahead import MapModel
 from crm_agent.realtime import LatestOdometry
 from crm_agent.twist import Action
+from ros_harness import workspace_env_with_only
+from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
+from sapientino_contract.maps import load_map
 from sapientino_launch.process_group import ros_args
+from test_layering import closure
 
 torch.set_num_threads(1)
 
@@ -49,9 +57,13 @@ ODOM_TIMEOUT = 0.3      # s
 SLACK = 1.0
 STARTUP_TIMEOUT = 60.0  # s
 TURN_RATE = math.radians(30.0)  # rad/s of LEFT with dt = 1 s
+#: The deployable agent runs with only the packages the layering rule lets it import: no
+#: simulator, no recorder, no trainers on its path (tests/test_layering.py).
+AGENT_PACKAGES = closure('crm_agent')
 
 
-def scripted_checkpoint(path, actions_by_state: dict[int, Action]):
+def scripted_checkpoint(path, actions_by_state: dict[int, Action],
+                        dynamics: Dynamics = DEFAULT_DYNAMICS):
     """A checkpoint for 'blue,green' on map2_easy whose greedy action depends on u only."""
     task = Task.from_task_string('blue,green')
     learner = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=2), seed=0)
@@ -65,7 +77,8 @@ def scripted_checkpoint(path, actions_by_state: dict[int, Action]):
             for u, action in actions_by_state.items():
                 net.w_head[0, u, int(action)] = 1.0
     return save_checkpoint(path, learner, task.to_description(), Extent(9, 4, 0.4), 'map2_easy',
-                           {'source': 'test_realtime_eval (scripted)'}, include_buffer=False)
+                           {'source': 'test_realtime_eval (scripted)'}, include_buffer=False,
+                           dynamics=dynamics)
 
 
 class ScriptedRobot:
@@ -128,20 +141,21 @@ def is_zero(m: Twist) -> bool:
         0.0,) * 6
 
 
-def forward_from(v: float):
-    return lambda m: m.linear.x == pytest.approx(v + 0.1) and m.angular.z == 0.0
+def forward_from(v: float, accel: float = 0.1):
+    return lambda m: m.linear.x == pytest.approx(v + accel) and m.angular.z == 0.0
 
 
 def start_graph(g, tmp_path, actions_by_state, odom_qos: QoSProfile = STEP_QOS,
-                **agent_params):
-    checkpoint = scripted_checkpoint(tmp_path / 'scripted.pt', actions_by_state)
+                dynamics: Dynamics = DEFAULT_DYNAMICS, **agent_params):
+    checkpoint = scripted_checkpoint(tmp_path / 'scripted.pt', actions_by_state, dynamics)
     g.start_node('monitor_node', 'automaton_monitor', 'monitor_node', ros_args(params={
         'task': 'blue,green', 'mode': 'realtime', 'map_colours': ['blue', 'green']}))
     params = {'mode': 'eval', 'lockstep': False, 'checkpoint': str(checkpoint),
               'control_period': CONTROL_PERIOD, 'odom_timeout': ODOM_TIMEOUT, 'episodes': 1,
               'max_episode_steps': 100000, 'run_dir': str(tmp_path / 'run')}
     params.update(agent_params)
-    agent = g.start_node('agent_node', 'crm_agent', 'agent_node', ros_args(params=params))
+    agent = g.start_node('agent_node', 'crm_agent', 'agent_node', ros_args(params=params),
+                         only_packages=AGENT_PACKAGES)
     robot = ScriptedRobot(g, odom_qos)
     # Start-up (torch and flloat imports) takes long on a loaded machine.
     g.wait_matched(robot.odom_pub, timeout=STARTUP_TIMEOUT)
@@ -149,6 +163,28 @@ def start_graph(g, tmp_path, actions_by_state, odom_qos: QoSProfile = STEP_QOS,
     robot.spin_until(lambda: robot.states[-1:] == [0], timeout=STARTUP_TIMEOUT,
                      what='the monitor in its initial state')
     return agent, robot
+
+
+def test_the_agent_path_has_no_simulator_and_still_loads_a_headless_checkpoint(tmp_path):
+    """What the real-time tests below run the agent with: the simulator, recorder and trainers
+    are not importable there, and a checkpoint with a lookahead map model still loads."""
+    task = Task.from_task_string('blue,green')
+    learner = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=2, lookahead=2), seed=0)
+    path = save_checkpoint(tmp_path / 'h.pt', learner, task.to_description(),
+                           Extent(9, 4, 0.4), 'map2_easy',
+                           map_model=MapModel.from_grid(load_map('map2_easy')))
+    env = dict(os.environ, **workspace_env_with_only(dict(os.environ), AGENT_PACKAGES))
+    probe = ('import importlib.util as u, sys\n'
+             'from crm_agent.checkpoint import load_checkpoint\n'
+             'import crm_agent.agent_node\n'
+             'ck = load_checkpoint(sys.argv[1])\n'
+             'print(ck.learner.lookahead is not None,'
+             ' *[u.find_spec(m) is None for m in sys.argv[2:]])\n')
+    out = subprocess.run([sys.executable, '-c', probe, str(path), 'sapientino_sim',
+                          'sapientino_bag', 'sapientino_train'], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ['True'] * 4
 
 
 # -- the odometry rule, without ROS ------------------------------------------------------------
@@ -195,6 +231,22 @@ def test_forget_after_a_reset_accepts_a_restarted_clock():
 
 
 # -- agent_node against the scripted robot -----------------------------------------------------
+
+def test_a_checkpoint_trained_with_other_dynamics_drives_with_them(ros_graph, tmp_path):
+    """The checkpoint stores its dynamics: FORWARD is its acceleration (0.25 m/s per step),
+    LEFT its turn (45 degrees in a 0.5 s step = 90 deg/s), without any parameter given."""
+    g = ros_graph
+    agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT},
+                               dynamics=Dynamics(turn_deg=45.0, accel=0.25, dt=0.5))
+    robot.v = 0.1
+    robot.spin_until(lambda: any(forward_from(0.1, accel=0.25)(m) for _, m in robot.commands),
+                     timeout=30, what='FORWARD with the checkpoint\'s acceleration')
+    robot.colour_pub.publish(String(data='blue'))          # DFA state 1: LEFT
+    robot.spin_until(lambda: any(m.angular.z == pytest.approx(math.radians(45.0) / 0.5)
+                                 for _, m in robot.commands), timeout=30,
+                     what='LEFT with the checkpoint\'s turn and step')
+    assert agent.alive()
+
 
 def test_stale_odometry_stops_the_robot_and_control_resumes(ros_graph, tmp_path):
     g = ros_graph

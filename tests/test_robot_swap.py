@@ -41,7 +41,7 @@ def trained_checkpoint(tmp_path_factory) -> Path:
     over 101 starts); about 20 s here. Trained once per session (file lock + cache in the
     session's base temp folder, so other modules can share it)."""
     from crm_agent.dqn import DQNConfig
-    from crm_agent.headless_trainer import TrainerOptions, train
+    from sapientino_train.headless_trainer import TrainerOptions, train
 
     folder = tmp_path_factory.getbasetemp() / 'map2_easy_trained'
     folder.mkdir(exist_ok=True)

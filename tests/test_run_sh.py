@@ -110,7 +110,7 @@ def test_a_dying_node_is_named_and_the_rest_stop(tmp_path):
 
 
 def test_moving_starts_default_to_the_headless_trainers_share():
-    from crm_agent.headless_trainer import TrainerOptions
+    from sapientino_train.headless_trainer import TrainerOptions
     from sapientino_launch.train import RANDOM_START_SPEED, parse_args
 
     assert parse_args(['--random-start']).random_start_speed == RANDOM_START_SPEED == \

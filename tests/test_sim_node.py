@@ -15,8 +15,8 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from sapientino_launch.process_group import ros_args, tail
-from sapientino_sim.dynamics import Action, Dynamics, initial_state, step, to_ros
-from sapientino_sim.maps import load_map
+from sapientino_contract.dynamics import Action, Dynamics, initial_state, step, to_ros
+from sapientino_contract.maps import load_map
 
 STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -237,7 +237,7 @@ def _write(tmp_path, text):
 
 
 def test_twist_checks_reject_non_finite_and_clamp_absurd_values():
-    from sapientino_sim.dynamics import Dynamics, RobotState
+    from sapientino_contract.dynamics import Dynamics, RobotState
     from sapientino_sim.simulator import twist_command
 
     dyn, state = Dynamics(), RobotState(1.0, 1.0, 90.0, 0.3)

@@ -1,13 +1,13 @@
-"""The numpy stepper equals the scalar dynamics bit for bit (sapientino_sim.vector_sim)."""
+"""The numpy stepper equals the scalar dynamics bit for bit (sapientino_contract.vector_sim)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from sapientino_sim.dynamics import Dynamics, RobotState, start_event, step, step_command
-from sapientino_sim.maps import COLOUR_NAMES, SEED_MAPS, load_map, parse_map
-from sapientino_sim.vector_sim import VectorSim, speed_levels
+from sapientino_contract.dynamics import Dynamics, RobotState, start_event, step, step_command
+from sapientino_contract.maps import COLOUR_NAMES, SEED_MAPS, load_map, parse_map
+from sapientino_contract.vector_sim import VectorSim, speed_levels
 
 
 def code(grid, event):

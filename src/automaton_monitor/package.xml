@@ -6,6 +6,7 @@
   <description>Task DFA from LDLf/LTLf formulas (flloat), shaped reward, counterfactual table and the monitor_node.</description>
   <maintainer email="sapientino@example.com">Sapientino team</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>sapientino_contract</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

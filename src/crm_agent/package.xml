@@ -3,9 +3,11 @@
 <package format="3">
   <name>crm_agent</name>
   <version>0.1.0</version>
-  <description>Gated-expert DQN with Counterfactual Experiences for Reward Machines (CRM): core, headless trainer and agent_node.</description>
+  <description>Gated-expert DQN with Counterfactual Experiences for Reward Machines (CRM): core and agent_node (the deployable agent: it needs only sapientino_contract and the task description).</description>
   <maintainer email="sapientino@example.com">Sapientino team</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>sapientino_contract</exec_depend>
+  <exec_depend>automaton_monitor</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

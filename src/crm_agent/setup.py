@@ -14,13 +14,11 @@ setup(
     zip_safe=True,
     maintainer='Sapientino team',
     maintainer_email='sapientino@example.com',
-    description='Gated-expert DQN with Counterfactual Experiences for Reward Machines (CRM): core, headless trainer and agent_node.',
+    description='Gated-expert DQN with Counterfactual Experiences for Reward Machines (CRM): core and agent_node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'agent_node = crm_agent.agent_node:main',
-            'train_offline = crm_agent.offline_trainer:main',
-            'train_headless = crm_agent.headless_trainer:main',
         ],
     },
 )

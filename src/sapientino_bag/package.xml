@@ -6,6 +6,7 @@
   <description>rosbag2-compatible MCAP recorder, player and bag inspection tools.</description>
   <maintainer email="sapientino@example.com">Sapientino team</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>sapientino_contract</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

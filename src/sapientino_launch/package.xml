@@ -6,6 +6,8 @@
   <description>Process launcher for the Sapientino graph (what ros2 launch would do) and the train entry point used by run.sh.</description>
   <maintainer email="sapientino@example.com">Sapientino team</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>sapientino_train</exec_depend>
+  <exec_depend>sapientino_contract</exec_depend>
   <exec_depend>sapientino_sim</exec_depend>
   <exec_depend>automaton_monitor</exec_depend>
   <exec_depend>crm_agent</exec_depend>

@@ -3,9 +3,10 @@
 <package format="3">
   <name>sapientino_sim</name>
   <version>0.1.0</version>
-  <description>Sapientino grid simulator: ASCII maps, robot dynamics, gymnasium env, vectorised stepper and the sim_node.</description>
+  <description>Sapientino grid simulator: the simulated robot (maps and dynamics from sapientino_contract), gymnasium env, planner and the sim_node.</description>
   <maintainer email="sapientino@example.com">Sapientino team</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>sapientino_contract</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

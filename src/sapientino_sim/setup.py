@@ -18,7 +18,7 @@ setup(
     zip_safe=True,
     maintainer='Sapientino team',
     maintainer_email='sapientino@example.com',
-    description='Sapientino grid simulator: ASCII maps, robot dynamics, gymnasium env, vectorised stepper and the sim_node.',
+    description='Sapientino grid simulator: the simulated robot (maps and dynamics from sapientino_contract), gymnasium env, planner and the sim_node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -26,14 +26,10 @@ from typing import Iterable, Sequence
 
 from automaton_monitor.formula import PROPOSITION_PATTERN
 from automaton_monitor.task import StepResult, Task
+from sapientino_contract.dfa_step import decode_dfa_step, encode_dfa_step
 
 MONITOR_MODES = ('lockstep', 'realtime')
 
-#: ``dfa/step`` data: [episode, step, u, u_next, reward, terminal, success] then the table.
-STEP_HEADER = 7
-#: Columns of one counterfactual row: u_next, reward, terminal, success.
-ROW_WIDTH = 4
-ROW_LABEL = 'u_next,reward,terminal,success'
 
 
 @dataclass(frozen=True)
@@ -47,29 +43,20 @@ class StepRecord:
     counterfactual: tuple[StepResult, ...]
 
     def to_array(self) -> list[float]:
-        """The ``dfa/step`` data (docs/interfaces.md); booleans as 0.0/1.0."""
+        """The ``dfa/step`` data (:mod:`sapientino_contract.dfa_step`)."""
         r = self.result
-        data = [float(self.episode), float(self.step), float(self.u), float(r.u_next),
-                float(r.reward), float(r.terminal), float(r.success)]
-        for row in self.counterfactual:
-            data += [float(row.u_next), float(row.reward), float(row.terminal),
-                     float(row.success)]
-        return data
+        return encode_dfa_step(self.episode, self.step, self.u, r.u_next, r.reward, r.terminal,
+                               r.success, self.counterfactual)
 
     @classmethod
     def from_array(cls, data: Sequence[float]) -> StepRecord:
         """Decode ``dfa/step`` data (the inverse of :meth:`to_array`)."""
-        if len(data) < STEP_HEADER or (len(data) - STEP_HEADER) % ROW_WIDTH:
-            raise ValueError(f'dfa/step data has {len(data)} values; expected {STEP_HEADER} + '
-                             f'{ROW_WIDTH} per DFA state')
-
-        def result(values: Sequence[float]) -> StepResult:
-            return StepResult(int(values[0]), float(values[1]), values[2] > 0.5,
-                              values[3] > 0.5)
-
-        rows = tuple(result(data[i:i + ROW_WIDTH])
-                     for i in range(STEP_HEADER, len(data), ROW_WIDTH))
-        return cls(int(data[0]), int(data[1]), int(data[2]), result(data[3:7]), rows)
+        step = decode_dfa_step(data)
+        rows = tuple(StepResult(int(row[0]), float(row[1]), bool(row[2] > 0.5),
+                                bool(row[3] > 0.5)) for row in step.table)
+        return cls(step.episode, step.step, step.dfa_state,
+                   StepResult(step.next_dfa_state, step.reward, step.terminal, step.success),
+                   rows)
 
 
 class EpisodeMonitor:

@@ -9,20 +9,18 @@ parameters and behaviour in docs/automaton_monitor.md.
 from __future__ import annotations
 
 import json
-import sys
 
 from automaton_monitor.description import to_json
 from automaton_monitor.formula import FormulaError
-from automaton_monitor.monitor import (
-    MONITOR_MODES, ROW_LABEL, ROW_WIDTH, STEP_HEADER, EpisodeMonitor, StepRecord)
+from automaton_monitor.monitor import MONITOR_MODES, EpisodeMonitor, StepRecord
 from automaton_monitor.shaping import SHAPING_KINDS, RewardSettings
 from automaton_monitor.task import Task
+from sapientino_contract.node_main import run_node
+from sapientino_contract.dfa_step import HEADER_LENGTH, ROW_LABEL, ROW_WIDTH
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -44,7 +42,7 @@ def step_message(record: StepRecord) -> Float64MultiArray:
     """The ``dfa/step`` message of one record (layout in docs/interfaces.md)."""
     n = len(record.counterfactual)
     msg = Float64MultiArray()
-    msg.layout.data_offset = STEP_HEADER
+    msg.layout.data_offset = HEADER_LENGTH
     msg.layout.dim = [
         MultiArrayDimension(label='dfa_state', size=n, stride=ROW_WIDTH * n),
         MultiArrayDimension(label=ROW_LABEL, size=ROW_WIDTH, stride=ROW_WIDTH),
@@ -190,31 +188,7 @@ class MonitorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = MonitorNode()
-        rclpy.spin(node)
-    except (ConfigError, ParameterException) as error:
-        print(f'monitor_node: {error}', file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RuntimeError, SystemError) as error:
-        # On SIGINT rclpy's signal handler shuts the context down; a take already under way
-        # then fails with a RuntimeError instead of ExternalShutdownException, or with a
-        # SystemError caused by the KeyboardInterrupt when it lands in a message constructor
-        # that rclpy's C++ take called.
-        if rclpy.ok() and not isinstance(error.__cause__, KeyboardInterrupt):
-            raise
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if code:
-        sys.exit(code)
+    run_node('monitor_node', MonitorNode, args, config_errors=(ConfigError, ParameterException))
 
 
 if __name__ == '__main__':

@@ -10,6 +10,10 @@ JSON strings only. Contents:
 * ``dfa_description``: the monitor's DFA description JSON the agent was trained on (the task);
 * ``extent``: the map's width and height in cells and ``v_max`` (the feature scale);
 * ``map_name`` and ``metadata``: where it came from (free-form JSON);
+* ``dynamics``: the robot's dynamics constants it was trained with
+  (:class:`sapientino_contract.dynamics.Dynamics`: turn, acceleration, speed range, step); the
+  lookahead and the agent's Twists use them. A checkpoint written before the field existed
+  loads with the contract's defaults;
 * ``map_model`` (when the trainer kept one): the walls and the task symbol of every cell a
   robot entered, JSON (``crm_agent.lookahead.MapModel``), what greedy actions with
   ``lookahead`` > 0 look ahead through.
@@ -24,10 +28,12 @@ from pathlib import Path
 
 import torch
 
+from automaton_monitor.task import Task
 from crm_agent.features import Extent
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead
 from crm_agent.return_bounds import return_bounds
+from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
 
 FORMAT = 'crm_agent-checkpoint/1'
 
@@ -47,11 +53,13 @@ class Checkpoint:
     metadata: dict
     path: Path | None = None
     map_model: MapModel | None = None
+    dynamics: Dynamics = DEFAULT_DYNAMICS
 
 
 def save_checkpoint(path: str | Path, learner: Learner, dfa_description: dict, extent: Extent,
                     map_name: str = '', metadata: dict | None = None,
-                    include_buffer: bool = True, map_model: MapModel | None = None) -> Path:
+                    include_buffer: bool = True, map_model: MapModel | None = None,
+                    dynamics: Dynamics = DEFAULT_DYNAMICS) -> Path:
     """Write atomically (temporary file, then rename) so a crash never leaves half a file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -62,6 +70,7 @@ def save_checkpoint(path: str | Path, learner: Learner, dfa_description: dict, e
         'extent': json.dumps(extent.to_dict()),
         'map_name': str(map_name),
         'metadata': json.dumps(metadata or {}, sort_keys=True),
+        'dynamics': json.dumps(dynamics.to_dict()),
     }
     if map_model is not None:
         payload['map_model'] = json.dumps(map_model.to_dict())
@@ -93,11 +102,12 @@ def load_checkpoint(path: str | Path, device: str | torch.device = 'cpu',
         learner.set_return_bounds(return_bounds(description, learner.config.gamma))
         map_model = (MapModel.from_dict(json.loads(payload['map_model']))
                      if 'map_model' in payload else None)
+        dynamics = (Dynamics.from_dict(json.loads(payload['dynamics']))
+                    if 'dynamics' in payload else DEFAULT_DYNAMICS)
         if map_model is not None and learner.config.lookahead > 0:
-            from automaton_monitor.task import Task
-
-            attach_lookahead(learner, map_model, Task.from_description(description), extent)
+            attach_lookahead(learner, map_model, Task.from_description(description), extent,
+                             dynamics)
     except (KeyError, ValueError, RuntimeError, TypeError) as exc:
         raise CheckpointError(f'checkpoint {path}: inconsistent contents ({exc})') from None
     return Checkpoint(learner, description, extent, str(payload.get('map_name', '')), metadata,
-                      path, map_model)
+                      path, map_model, dynamics)

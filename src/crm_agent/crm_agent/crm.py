@@ -29,11 +29,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from crm_agent.replay_buffer import Transitions
-
-#: ``dfa/step`` layout (docs/interfaces.md): 7 numbers for the real transition, then the table.
-DFA_STEP_OFFSET = 7
-DFA_STEP_ROW = 4
-
+from sapientino_contract.dfa_step import DfaStep
 
 class CounterfactualTables(NamedTuple):
     """The DFA step as tables over (state, symbol); symbol 0 = no event, i+1 = propositions[i]."""
@@ -94,40 +90,7 @@ def crm_from_tables(obs: np.ndarray, dfa_state: np.ndarray, action: np.ndarray,
         terminal=tables.terminal[u, symbol].astype(np.float32))
 
 
-class DfaStepRecord(NamedTuple):
-    """One ``dfa/step`` message decoded: the real transition and the counterfactual table."""
-
-    episode: int
-    step: int
-    dfa_state: int        # u before the step
-    next_dfa_state: int   # u' after the step
-    reward: float
-    terminal: bool
-    success: bool
-    table: np.ndarray     # float64 [n_states, 4]: u_next, reward, terminal, success per u-bar
-
-
-def parse_dfa_step(data: Sequence[float], n_states: int,
-                   data_offset: int = DFA_STEP_OFFSET) -> DfaStepRecord:
-    """Decode ``Float64MultiArray.data`` of ``dfa/step``; ValueError naming the problem if malformed."""
-    values = np.asarray(data, dtype=np.float64)
-    expected = data_offset + DFA_STEP_ROW * n_states
-    if data_offset < 7 or values.shape[0] != expected:
-        raise ValueError(f'dfa/step has {values.shape[0]} numbers with data_offset '
-                         f'{data_offset}; expected {expected} for {n_states} DFA states')
-    if not np.all(np.isfinite(values)):
-        raise ValueError('dfa/step contains non-finite numbers')
-    table = values[data_offset:].reshape(n_states, DFA_STEP_ROW)
-    states = np.concatenate([values[2:4], table[:, 0]])
-    if np.any(states < 0) or np.any(states >= n_states) or np.any(states != np.round(states)):
-        raise ValueError(f'dfa/step names a DFA state outside 0..{n_states - 1}')
-    return DfaStepRecord(episode=int(values[0]), step=int(values[1]), dfa_state=int(values[2]),
-                         next_dfa_state=int(values[3]), reward=float(values[4]),
-                         terminal=bool(values[5] > 0.5), success=bool(values[6] > 0.5),
-                         table=table)
-
-
-def crm_from_rows(obs: np.ndarray, action: int, next_obs: np.ndarray, record: DfaStepRecord,
+def crm_from_rows(obs: np.ndarray, action: int, next_obs: np.ndarray, record: DfaStep,
                   decision: np.ndarray, use_crm: bool = True) -> Transitions:
     """Experiences for one robot's real step from the monitor's record of that step.
 

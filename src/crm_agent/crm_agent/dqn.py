@@ -1,4 +1,4 @@
-"""DQN for the gated-expert network: hyperparameters, epsilon schedule and one update step.
+"""DQN for the gated-expert network: hyperparameters, the TD target and one update step.
 
 No ROS here. Read top to bottom against Mnih et al. (2015) with the double-DQN target of
 van Hasselt et al. (2016):
@@ -8,23 +8,25 @@ van Hasselt et al. (2016):
     loss   = Huber(Q_online(s, u, a) - target)
 
 ``terminal`` is 1 only for goal or failure: a time-limit truncation still bootstraps.
+
+This is the reference: :func:`td_target` is written once and computes the target from torch
+tensors or numpy arrays alike; :func:`update` is the torch gradient step. The learner trains
+on CPU with :class:`crm_agent.dqn_numpy.NumpyDQN`, the same step in numpy (faster for this
+small network), which calls the same :func:`td_target` and is tested against :func:`update`.
+Flags and node parameters are made from :class:`DQNConfig` by :mod:`crm_agent.options`.
 """
 
 from __future__ import annotations
 
-import argparse
-import ast
-import inspect
-import math
-import textwrap
 from dataclasses import dataclass, fields
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from crm_agent.network import GatedExpertQNetwork
+from crm_agent.options import field_help, parse_bool
 from crm_agent.replay_buffer import Batch, Transitions
 
 
@@ -126,7 +128,7 @@ class DQNConfig:
         for name, ok in checks:
             if not ok:
                 raise ValueError(f'DQN hyperparameter {name}={getattr(self, name)!r} is out of '
-                                 f'range ({field_help()[name]})')
+                                 f'range ({field_help(DQNConfig)[name]})')
 
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -154,45 +156,8 @@ class DQNConfig:
 def _coerce(name: str, value):
     default = getattr(DQNConfig(), name)
     if isinstance(default, bool):
-        if isinstance(value, str):
-            return value.strip().lower() in ('1', 'true', 'yes', 'on')
-        return bool(value)
+        return parse_bool(value, name)
     return type(default)(value)
-
-
-def field_help() -> dict[str, str]:
-    """Field name -> its docstring line (the string literal under each field, as CleanRL/tyro)."""
-    source = textwrap.dedent(inspect.getsource(DQNConfig))
-    body = ast.parse(source).body[0].body
-    helps: dict[str, str] = {}
-    for node, following in zip(body, body[1:]):
-        if (isinstance(node, ast.AnnAssign) and isinstance(following, ast.Expr)
-                and isinstance(following.value, ast.Constant)):
-            helps[node.target.id] = str(following.value.value).strip()
-    return helps
-
-
-def add_config_arguments(parser: argparse.ArgumentParser, defaults: DQNConfig | None = None
-                         ) -> None:
-    """One ``--flag`` per DQNConfig field (``--learning-rate``), help from its docstring."""
-    defaults = defaults or DQNConfig()
-    helps = field_help()
-    group = parser.add_argument_group('DQN hyperparameters')
-    for f in fields(DQNConfig):
-        flag = '--' + f.name.replace('_', '-')
-        default = getattr(defaults, f.name)
-        if isinstance(default, bool):
-            group.add_argument(flag, type=lambda s: s.lower() in ('1', 'true', 'yes', 'on'),
-                               default=default, metavar='BOOL',
-                               help=f'{helps.get(f.name, "")} (default: {default})')
-        else:
-            group.add_argument(flag, type=type(default), default=default,
-                               help=f'{helps.get(f.name, "")} (default: {default})')
-
-
-def config_from_args(args: argparse.Namespace) -> DQNConfig:
-    config = DQNConfig.from_dict({f.name: getattr(args, f.name) for f in fields(DQNConfig)})
-    return config
 
 
 def epsilon_at(config: DQNConfig, env_steps: int) -> float:
@@ -218,36 +183,43 @@ class UpdateInfo(NamedTuple):
     q_mean: float
 
 
-def td_target(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork, batch: Batch,
-              config: DQNConfig, bounds: tuple[torch.Tensor, torch.Tensor] | None = None
-              ) -> torch.Tensor:
-    """The (double-)DQN target ``[B]``, without gradient.
+QValues = Callable[..., 'torch.Tensor | np.ndarray']
+"""Q-values ``[B, n_actions]`` of observations ``[B, obs_dim]`` in DFA states ``[B]``: a
+:class:`GatedExpertQNetwork` on tensors, or :func:`crm_agent.network.numpy_forward` on arrays."""
 
-    ``bounds``: per-DFA-state ``(low, high)`` of any return (:mod:`crm_agent.return_bounds`);
-    with ``config.bound_bootstrap`` the next state's value is clipped to its state's bounds.
+
+@torch.no_grad()
+def td_target(online: QValues, target: QValues, batch: Batch | Transitions, config: DQNConfig,
+              bounds=None):
+    """The (double-)DQN target ``[B]`` of ``batch``, without gradient.
+
+    ``batch`` holds torch tensors (:class:`Batch`) or numpy arrays (:class:`Transitions`);
+    ``online`` and ``target`` give Q-values of the same kind. ``bounds``: per-DFA-state
+    ``(low, high)`` of any return (:mod:`crm_agent.return_bounds`); with
+    ``config.bound_bootstrap`` the next state's value is clipped to its state's bounds.
     """
-    with torch.no_grad():
-        next_target = target_net(batch.next_obs, batch.next_dfa_state)
-        if config.double_dqn:
-            next_action = q_net(batch.next_obs, batch.next_dfa_state).argmax(dim=1)
-        else:
-            next_action = next_target.argmax(dim=1)
-        next_value = next_target.gather(1, next_action[:, None]).squeeze(1)
-        if bounds is not None and config.bound_bootstrap:
-            low, high = bounds
-            next_value = torch.minimum(torch.maximum(next_value, low[batch.next_dfa_state]),
-                                       high[batch.next_dfa_state])
-        # Easy to overlook: only goal/failure stop bootstrapping; the time limit does not.
-        target = batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
-        if config.advantage_learning:
-            here = target_net(batch.obs, batch.dfa_state)
-            gap = here.max(dim=1).values - here.gather(1, batch.action[:, None]).squeeze(1)
-            target = target - config.advantage_learning * gap
-        if config.idle_penalty:
-            still = (batch.next_obs - batch.obs).abs() <= config.idle_tolerance
-            idle = still.all(dim=1) & (batch.next_dfa_state == batch.dfa_state)
-            target = target - config.idle_penalty * idle.to(target.dtype)
-        return target
+    xp = torch if isinstance(batch.reward, torch.Tensor) else np
+    rows = xp.arange(batch.action.shape[0], device=batch.action.device)
+    next_target = target(batch.next_obs, batch.next_dfa_state)
+    chooser = online(batch.next_obs, batch.next_dfa_state) if config.double_dqn else next_target
+    next_value = next_target[rows, chooser.argmax(1)]
+    if bounds is not None and config.bound_bootstrap:
+        low, high = bounds
+        next_value = xp.minimum(xp.maximum(next_value, low[batch.next_dfa_state]),
+                                high[batch.next_dfa_state])
+    # Easy to overlook: only goal/failure stop bootstrapping; the time limit does not.
+    value = batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
+    if config.advantage_learning:
+        # Advantage learning: widen the action gap by alpha * (V(s) - Q(s, a)) of the target net.
+        here = target(batch.obs, batch.dfa_state)
+        gap = here[rows, here.argmax(1)] - here[rows, batch.action]
+        value = value - config.advantage_learning * gap
+    if config.idle_penalty:
+        # An experience that changed nothing (NOP at rest, a push against a wall) pays extra.
+        still = xp.abs(batch.next_obs - batch.obs) <= config.idle_tolerance
+        idle = still.all(1) & (batch.next_dfa_state == batch.dfa_state)
+        value = xp.where(idle, value - config.idle_penalty, value)
+    return value
 
 
 def update(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
@@ -274,190 +246,3 @@ def update_target(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
                 target_param.copy_(param)
             else:
                 target_param.mul_(1.0 - tau).add_(param, alpha=tau)
-
-
-def set_blas_threads(threads: int) -> bool:
-    """Set the thread count of numpy's bundled OpenBLAS (True if it was found).
-
-    The numpy update multiplies matrices of a few hundred rows: OpenBLAS's default of one
-    thread per core makes them several times slower on a shared machine (threads spin and
-    wait on each other), so the learner uses as many BLAS threads as torch threads.
-    """
-    import ctypes
-    import glob
-    import os
-
-    libs = glob.glob(os.path.join(os.path.dirname(np.__file__) + '.libs', '*openblas*.so*'))
-    for path in libs:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in ('scipy_openblas_set_num_threads64_', 'openblas_set_num_threads64_',
-                     'openblas_set_num_threads'):
-            setter = getattr(lib, name, None)
-            if setter is not None:
-                setter(ctypes.c_int(max(1, int(threads))))
-                return True
-    return False
-
-
-class NumpyDQN:
-    """:func:`update` + clipping + Adam + :func:`update_target` in numpy, on the torch tensors.
-
-    The same arithmetic as the torch path (double-DQN target, Huber loss, global-norm clipping,
-    ``torch.optim.Adam``'s update rule, Polyak averaging), several times faster for this small
-    network because it avoids torch's per-operation overhead. The parameters of both networks
-    are moved into flat buffers shared with the modules, and Adam's moments are shared with
-    ``optimizer.state``, so checkpoints, ``agent_node`` and the torch :func:`update` (used by
-    the offline trainer) see exactly the state this class trains. CPU only.
-    """
-
-    def __init__(self, q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
-                 optimizer: torch.optim.Optimizer, config: DQNConfig) -> None:
-        from crm_agent.network import flatten_parameters, views_like
-
-        self.config = config
-        self.q_net, self.target_net, self.optimizer = q_net, target_net, optimizer
-        #: per-DFA-state (low, high) float32 arrays of any return, or None (see td_target)
-        self.bounds: tuple[np.ndarray, np.ndarray] | None = None
-        self.q_flat, self.q = flatten_parameters(q_net)
-        self.t_flat, self.t = flatten_parameters(target_net)
-        self.grad_flat = np.zeros_like(self.q_flat)
-        self.grad = views_like(self.grad_flat, self.q)
-        self.m_flat = np.zeros_like(self.q_flat)
-        self.v_flat = np.zeros_like(self.q_flat)
-        self._scratch = np.zeros_like(self.q_flat)
-        self.params = list(q_net.parameters())
-        self.attach_optimizer_state()
-        # torch views of the flat buffers for the fused Adam kernel (None = numpy Adam).
-        self._fused = ([torch.from_numpy(self.q_flat)], [torch.from_numpy(self.grad_flat)],
-                       [torch.from_numpy(self.m_flat)], [torch.from_numpy(self.v_flat)],
-                       [torch.tensor(0.0, dtype=torch.float32)])
-
-    def attach_optimizer_state(self) -> None:
-        """Make ``optimizer.state`` views of the moment buffers (after init or a load)."""
-        from crm_agent.network import views_like
-
-        m = views_like(self.m_flat, self.q)
-        v = views_like(self.v_flat, self.q)
-        names = dict(zip(self.params, ('w1', 'b1', 'w2', 'b2', 'w_head', 'b_head')))
-        self._steps = []
-        for param in self.params:
-            name = names[param]
-            old = self.optimizer.state.get(param, {})
-            if 'exp_avg' in old:
-                m[name][...] = old['exp_avg'].detach().numpy().reshape(m[name].shape)
-                v[name][...] = old['exp_avg_sq'].detach().numpy().reshape(v[name].shape)
-                step = torch.as_tensor(float(old['step']), dtype=torch.float32)
-            else:
-                m[name][...] = 0.0
-                v[name][...] = 0.0
-                step = torch.tensor(0.0, dtype=torch.float32)
-            self.optimizer.state[param] = {
-                'step': step, 'exp_avg': torch.from_numpy(m[name]),
-                'exp_avg_sq': torch.from_numpy(v[name])}
-            self._steps.append(step)
-
-    def q_values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
-        from crm_agent.network import numpy_forward
-
-        return numpy_forward(self.q, obs, dfa_state)[0]
-
-    def update(self, batch: Transitions) -> UpdateInfo:
-        """One gradient step on a numpy batch, then the target update when it is due."""
-        from crm_agent.network import numpy_backward, numpy_forward
-
-        config = self.config
-        size = batch.action.shape[0]
-        rows = np.arange(size)
-        q_next_target, _ = numpy_forward(self.t, batch.next_obs, batch.next_dfa_state)
-        if config.double_dqn:
-            next_action = numpy_forward(self.q, batch.next_obs,
-                                        batch.next_dfa_state)[0].argmax(axis=1)
-        else:
-            next_action = q_next_target.argmax(axis=1)
-        next_value = q_next_target[rows, next_action]
-        if self.bounds is not None and config.bound_bootstrap:
-            low, high = self.bounds
-            next_value = np.minimum(np.maximum(next_value, low[batch.next_dfa_state]),
-                                    high[batch.next_dfa_state])
-        target = batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
-        if config.advantage_learning:
-            here, _ = numpy_forward(self.t, batch.obs, batch.dfa_state)
-            target = target - config.advantage_learning * (
-                here.max(axis=1) - here[rows, batch.action])
-        if config.idle_penalty:
-            still = np.abs(batch.next_obs - batch.obs) <= np.float32(config.idle_tolerance)
-            idle = still.all(axis=1) & (batch.next_dfa_state == batch.dfa_state)
-            target = target - np.float32(config.idle_penalty) * idle
-        q, cache = numpy_forward(self.q, batch.obs, batch.dfa_state)
-        q_taken = q[rows, batch.action]
-        diff = q_taken - target
-        delta = config.huber_delta
-        abs_diff = np.abs(diff)
-        loss = np.where(abs_diff < delta, 0.5 * diff * diff, delta * (abs_diff - 0.5 * delta))
-        grad_q = np.zeros_like(q)
-        grad_q[rows, batch.action] = np.clip(diff, -delta, delta) / size
-        numpy_backward(self.q, cache, grad_q, self.grad)
-        grad = self.grad_flat
-        if config.max_grad_norm > 0:
-            norm = float(np.sqrt(np.dot(grad, grad)))
-            coef = config.max_grad_norm / (norm + 1e-6)
-            if coef < 1.0:
-                grad *= np.float32(coef)
-        self._adam(grad)
-        return UpdateInfo(float(loss.mean()), float(q_taken.mean()))
-
-    def _adam(self, grad: np.ndarray) -> None:
-        """``torch.optim.Adam`` (no weight decay, no amsgrad) on the flat buffers.
-
-        torch's fused Adam kernel on the one flat tensor is one pass over memory (about 7x
-        faster than the same arithmetic as numpy operations); numpy is the fallback.
-        """
-        group = self.optimizer.param_groups[0]
-        beta1, beta2 = group['betas']
-        eps, lr = group['eps'], float(group['lr'])
-        step = float(self._steps[0]) + 1.0
-        for tensor in self._steps:
-            tensor.fill_(step)
-        if self._fused is not None:
-            params, grads, m, v, steps = self._fused
-            steps[0].fill_(step)
-            try:
-                torch._fused_adam_(params, grads, m, v, [], steps, lr=lr, beta1=beta1,
-                                   beta2=beta2, weight_decay=0.0, eps=eps, amsgrad=False,
-                                   maximize=False)
-                return
-            except (AttributeError, RuntimeError, TypeError):
-                self._fused = None  # not in this torch build: numpy from now on
-        m, v, scratch = self.m_flat, self.v_flat, self._scratch
-        m += np.float32(1.0 - beta1) * (grad - m)
-        v *= np.float32(beta2)
-        np.multiply(grad, grad, out=scratch)
-        scratch *= np.float32(1.0 - beta2)
-        v += scratch
-        step_size = lr / (1.0 - beta1 ** step)
-        bias_correction2_sqrt = math.sqrt(1.0 - beta2 ** step)
-        np.sqrt(v, out=scratch)
-        scratch /= np.float32(bias_correction2_sqrt)
-        scratch += np.float32(eps)
-        np.divide(m, scratch, out=scratch)
-        scratch *= np.float32(step_size)
-        self.q_flat -= scratch
-
-    def average_towards_online(self, flat: np.ndarray, tau: float) -> None:
-        """``flat <- flat + tau * (online - flat)`` for a flat buffer of this network's layout
-        (the learner's policy network, :func:`crm_agent.network.flatten_parameters`)."""
-        np.subtract(self.q_flat, flat, out=self._scratch)
-        self._scratch *= np.float32(tau)
-        flat += self._scratch
-
-    def update_target(self, tau: float) -> None:
-        """Hard copy (tau = 1) or Polyak averaging, on the flat buffers."""
-        if tau >= 1.0:
-            self.t_flat[...] = self.q_flat
-        else:
-            self.t_flat *= np.float32(1.0 - tau)
-            np.multiply(self.q_flat, np.float32(tau), out=self._scratch)
-            self.t_flat += self._scratch

@@ -27,6 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from sapientino_contract.dynamics import DEFAULT_DYNAMICS
+
 #: Length of the vector :func:`odometry_features` returns.
 OBS_DIM = 6
 
@@ -41,7 +43,7 @@ class Extent:
 
     width: int
     height: int
-    v_max: float = 0.4
+    v_max: float = DEFAULT_DYNAMICS.v_max
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.height < 1:
@@ -55,7 +57,8 @@ class Extent:
 
     @classmethod
     def from_dict(cls, data: dict) -> Extent:
-        return cls(int(data['width']), int(data['height']), float(data.get('v_max', 0.4)))
+        return cls(int(data['width']), int(data['height']),
+                   float(data.get('v_max', DEFAULT_DYNAMICS.v_max)))
 
 
 def odometry_features_batch(x_ros: np.ndarray, y_ros: np.ndarray, yaw: np.ndarray,

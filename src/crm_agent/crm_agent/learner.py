@@ -23,9 +23,11 @@ import json
 import numpy as np
 import torch
 
-from crm_agent.dqn import (DQNConfig, NumpyDQN, UpdateInfo, epsilon_at, learning_rate_at,
-                           set_blas_threads, update, update_target)
-from crm_agent.network import GatedExpertQNetwork
+from crm_agent.blas_threads import set_blas_threads
+from crm_agent.dqn import (DQNConfig, UpdateInfo, epsilon_at, learning_rate_at, update,
+                           update_target)
+from crm_agent.dqn_numpy import NumpyDQN
+from crm_agent.network import GatedExpertQNetwork, flatten_parameters, numpy_forward
 from crm_agent.replay_buffer import ReplayBuffer, Transitions
 from crm_agent.return_bounds import ReturnBounds
 
@@ -65,7 +67,6 @@ class Learner:
         self._policy_flat: np.ndarray | None = None
         self._policy_views: dict[str, np.ndarray] | None = None
         if self.fast is not None and self.policy_net is not self.q_net:
-            from crm_agent.network import flatten_parameters
             self._policy_flat, self._policy_views = flatten_parameters(self.policy_net)
         self.env_steps = 0   # real environment steps, all robots together
         self.updates = 0     # gradient steps done
@@ -123,7 +124,6 @@ class Learner:
         if self.policy_net is self.q_net:
             return self.q_values(obs, dfa_state)
         if self._policy_views is not None:
-            from crm_agent.network import numpy_forward
             return numpy_forward(self._policy_views, np.asarray(obs, dtype=np.float32),
                                  np.asarray(dfa_state, dtype=np.int64))[0]
         return self._torch_values(self.policy_net, obs, dfa_state)

@@ -24,9 +24,10 @@ from enum import Enum
 
 import numpy as np
 
-from crm_agent.crm import DfaStepRecord
+from crm_agent.crm import crm_from_rows
 from crm_agent.features import pose_from_features
 from crm_agent.lookahead import symbol_of_table
+from sapientino_contract.dfa_step import DfaStep
 
 
 class Phase(Enum):
@@ -52,7 +53,7 @@ class AlignedStep:
 
     index: int
     odometry: Odometry
-    record: DfaStepRecord
+    record: DfaStep
 
 
 @dataclass
@@ -66,7 +67,7 @@ class RobotLockstep:
     greedy: bool = False                  # an evaluation episode: act greedily, do not learn
     odometry: dict[int, Odometry] = field(default_factory=dict)
     odometry_count: int = 0               # odometry messages since the simulator reset request
-    records: dict[int, DfaStepRecord] = field(default_factory=dict)
+    records: dict[int, DfaStep] = field(default_factory=dict)
     dropped_records: int = 0
     # the current episode's running values
     dfa_state: int = 0
@@ -118,7 +119,7 @@ class RobotLockstep:
             self.odometry[self.odometry_count] = odometry
             self.odometry_count += 1
 
-    def on_record(self, record: DfaStepRecord) -> None:
+    def on_record(self, record: DfaStep) -> None:
         if self.monitor_episode is not None and record.episode != self.monitor_episode:
             self.dropped_records += 1
             return
@@ -183,8 +184,6 @@ class LockstepAgent:
                  max_episode_steps: int, train: bool, episodes: int, eval_every: int = 0,
                  eval_episodes: int = 1, transition_log=None, map_model=None,
                  extent=None, task_tables=None) -> None:
-        from crm_agent.crm import crm_from_rows
-
         self._crm_from_rows = crm_from_rows
         self.learner = learner
         self.decision_states = np.asarray(decision_states, dtype=np.int64)
@@ -285,7 +284,7 @@ class LockstepAgent:
         return Act(robot.name, action, step.odometry.v)
 
     def _learn_map(self, features: np.ndarray, next_features: np.ndarray,
-                   record: DfaStepRecord) -> None:
+                   record: DfaStep) -> None:
         next_state, reward = self.task_tables
         symbol = symbol_of_table(record.table, next_state, reward, self.decision_states)
         if symbol is None:

@@ -10,7 +10,8 @@ the values at the ends.
 
 The model (:class:`MapModel`):
 
-* the robot: the dynamics contract (``sapientino_sim.dynamics``, stepped by ``VectorSim``);
+* the robot: the dynamics contract (``sapientino_contract.dynamics``, stepped by
+  ``sapientino_contract.vector_sim.VectorSim``);
 * the walls: the occupancy map the robot is given (the simulator's ``map`` topic; the headless
   trainer takes the same grid);
 * what entering a cell does to the task: learned, the task symbol seen when a robot entered the
@@ -33,6 +34,9 @@ from typing import Callable
 import numpy as np
 
 from crm_agent.features import Extent, map_state_features, pose_from_features
+from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.maps import GridMap
+from sapientino_contract.vector_sim import VectorSim
 
 Values = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Q-values ``[B, n_actions]`` of observations ``[B, 6]`` in DFA states ``[B]``."""
@@ -109,7 +113,7 @@ class MapModel:
 
     @classmethod
     def from_grid(cls, grid, task=None) -> MapModel:
-        """The walls of a ``sapientino_sim.maps.GridMap`` (what its ``map`` topic carries);
+        """The walls of a ``sapientino_contract.maps.GridMap`` (what its ``map`` topic carries);
         nothing learned yet -- or, given the ``automaton_monitor.task.Task``, every free cell's
         symbol read off the map's colours (a recorded map, the true map of a probe)."""
         model = cls(np.asarray(grid.blocked_grid, dtype=bool))
@@ -128,8 +132,6 @@ class Lookahead:
     def __init__(self, model: MapModel, next_state: np.ndarray, reward: np.ndarray,
                  terminal: np.ndarray, extent: Extent, horizon: int, margin: float,
                  gamma: float, idle_penalty: float = 0.0, dyn=None, n_actions: int = 5) -> None:
-        from sapientino_sim.dynamics import Dynamics
-
         if horizon < 1:
             raise ValueError(f'lookahead horizon must be >= 1, got {horizon}')
         if margin < 0:
@@ -156,8 +158,6 @@ class Lookahead:
         self._version = -1
 
     def _walls_grid(self):
-        from sapientino_sim.maps import GridMap
-
         if self._grid is None:
             cells = tuple(''.join('#' if w else ' ' for w in row) for row in self.model.walls)
             self._grid = GridMap(cells, self.model.cols, self.model.rows, initial_cell=(0, 0))
@@ -188,8 +188,6 @@ class Lookahead:
 
     def actions(self, values: Values, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
         """Actions int64 ``[B]`` for observations ``[B, 6]`` in DFA states ``[B]``."""
-        from sapientino_sim.vector_sim import VectorSim
-
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, 6)
         u = np.asarray(dfa_state, dtype=np.int64).reshape(-1)
         n, n_seq = obs.shape[0], self.sequences.shape[0]

@@ -8,23 +8,9 @@ as in the discrete simulator step (the simulator clips the speed to its range).
 from __future__ import annotations
 
 import math
-from enum import IntEnum
 from typing import NamedTuple
 
-
-class Action(IntEnum):
-    """The five discrete actions; the same numbering as ``sapientino_sim.dynamics.Action``.
-
-    Repeated here (and checked equal by a test) so the agent runs on a robot without the
-    simulator package installed.
-    """
-
-    LEFT = 0
-    FORWARD = 1
-    RIGHT = 2
-    BACKWARD = 3
-    NOP = 4
-
+from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Action
 
 N_ACTIONS = len(Action)
 
@@ -36,8 +22,9 @@ class TwistCommand(NamedTuple):
     angular_z: float
 
 
-def action_to_twist(action: int, v_last: float, turn_deg: float = 30.0, accel: float = 0.1,
-                    dt: float = 1.0) -> TwistCommand:
+def action_to_twist(action: int, v_last: float, turn_deg: float = DEFAULT_DYNAMICS.turn_deg,
+                    accel: float = DEFAULT_DYNAMICS.accel,
+                    dt: float = DEFAULT_DYNAMICS.dt) -> TwistCommand:
     """Twist for ``action`` given the last odometry speed ``v_last`` (m/s).
 
     ``turn_deg`` is the heading change of one LEFT/RIGHT step (degrees), ``accel`` the speed

@@ -2,8 +2,8 @@
 
 No ROS here: works on decoded messages by attribute (``Float64MultiArray.data``,
 ``String.data``, ``Odometry.pose.pose.position``). Topics are grouped by robot namespace
-(``/robot1/dfa/step`` -> ``/robot1``). ``dfa/step`` records (docs/interfaces.md) give the episode
-and step indices: ``data[0:7] = [episode, step, u, u_next, reward, terminal, success]``.
+(``/robot1/dfa/step`` -> ``/robot1``). ``dfa/step`` records give the episode and step indices
+(decoded by :func:`sapientino_contract.dfa_step.decode_dfa_step`).
 ``colour`` and ``odom`` messages carry no episode index; each belongs to the episode of the next
 ``dfa/step`` record logged after it (the monitor publishes a step only after the colour of that
 step, and the simulator publishes odometry before the colour).
@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Iterable
+
+from sapientino_contract.dfa_step import HEADER_LENGTH, decode_dfa_step
 
 STEP_TOPIC, COLOUR_TOPIC, ODOM_TOPIC = 'dfa/step', 'colour', 'odom'
 
@@ -56,20 +58,27 @@ def episodes_from_messages(messages: Iterable[tuple[str, int, object]]) -> list[
             p = msg.pose.pose.position
             pending_odom.setdefault(namespace, []).append((float(p.x), float(p.y)))
         else:
-            data = list(msg.data)
-            if len(data) < 7:
+            try:
+                record = decode_dfa_step(msg.data, data_offset=_data_offset(msg))
+            except ValueError:
                 continue    # not a dfa/step record of our layout
-            number, step = int(data[0]), int(data[1])
-            key = (namespace, number)
-            ep = episodes.setdefault(key, Episode(namespace, number))
-            ep.steps = max(ep.steps, step)
-            if step >= 1:
-                ep.episode_return += float(data[4])
-            ep.final_dfa_state = int(data[3])
-            ep.terminal, ep.success = bool(data[5]), bool(data[6])
+            key = (namespace, record.episode)
+            ep = episodes.setdefault(key, Episode(namespace, record.episode))
+            ep.steps = max(ep.steps, record.step)
+            if record.step >= 1:
+                ep.episode_return += record.reward
+            ep.final_dfa_state = record.next_dfa_state
+            ep.terminal, ep.success = record.terminal, record.success
             ep.colours += [c for c in pending_colours.pop(namespace, []) if c]
             ep.trajectory += pending_odom.pop(namespace, [])
     return sorted(episodes.values(), key=lambda e: (e.namespace, e.episode))
+
+
+def _data_offset(msg) -> int:
+    """``layout.data_offset`` of a decoded Float64MultiArray (7 when it has none)."""
+    layout = getattr(msg, 'layout', None)
+    offset = int(getattr(layout, 'data_offset', 0) or 0)
+    return offset or HEADER_LENGTH
 
 
 def format_table(episodes: list[Episode]) -> str:

@@ -24,10 +24,8 @@ from __future__ import annotations
 import importlib
 import time
 
-import rclpy
 from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
@@ -37,6 +35,7 @@ from sapientino_bag.errors import BagError
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
 from sapientino_bag.qos_profile import QosProfile, adapt_request_to_offers
 from sapientino_bag.topic_selection import TopicSelection, absolute
+from sapientino_contract.node_main import run_node
 
 QUEUE_DEPTH = 100
 
@@ -233,26 +232,5 @@ class RecorderNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = RecorderNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RuntimeError, SystemError) as error:
-        # On SIGINT rclpy's signal handler shuts the context down; a take already under way
-        # then fails with a RuntimeError instead of ExternalShutdownException, or with a
-        # SystemError caused by the KeyboardInterrupt when it lands in a message constructor
-        # that rclpy's C++ take called.
-        if rclpy.ok() and not isinstance(error.__cause__, KeyboardInterrupt):
-            raise
-        pass
-    except (BagError, ValueError) as exc:
-        print(f'recorder_node: error: {exc}', flush=True)
-        raise SystemExit(1)
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node('recorder_node: error', RecorderNode, args, config_errors=(BagError, ValueError),
+             config_status=1, close=lambda node, interrupted: node.close())

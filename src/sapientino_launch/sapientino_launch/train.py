@@ -22,6 +22,7 @@ from pathlib import Path
 
 import yaml
 
+from sapientino_contract.maps import SEED_TASKS, load_map
 from sapientino_launch.process_group import ProcessGroup, find_executable, tail
 from sapientino_launch.ros_domain import reserve_domain
 
@@ -84,8 +85,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def check_map(map_arg: str) -> None:
     """Fail before any node starts if the map does not load (the message names file and line)."""
-    from sapientino_sim.maps import load_map
-
     try:
         load_map(map_arg)
     except (OSError, ValueError) as error:
@@ -93,8 +92,6 @@ def check_map(map_arg: str) -> None:
 
 
 def seed_task(map_arg: str) -> str:
-    from sapientino_sim.maps import SEED_TASKS
-
     if map_arg in SEED_TASKS:
         return ','.join(SEED_TASKS[map_arg])
     raise SystemExit(f'./run.sh: --task is required for map {map_arg!r} (not a seed map)')

@@ -2,7 +2,7 @@
 
 No ROS here. ``gymnasium.make("Sapientino-v0", map_name="map2_easy")`` (or ``map_text=...``).
 
-- Actions: ``Discrete(5)`` in the order of :class:`sapientino_sim.dynamics.Action`
+- Actions: ``Discrete(5)`` in the order of :class:`sapientino_contract.dynamics.Action`
   (LEFT, FORWARD, RIGHT, BACKWARD, NOP).
 - Observation: ``Box(float32)`` ``[x_ros, y_ros, yaw, v]`` (m, m, rad in (-pi, pi], m/s), the
   same quantities a ROS agent reads from ``odom``.
@@ -23,10 +23,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sapientino_sim.dynamics import (Action, Dynamics, RobotState, initial_state, start_event,
-                                     step, to_ros, wrap_degrees)
-from sapientino_sim.maps import DEFAULT_INITIAL_CELL, GridMap, load_map, parse_map
-from sapientino_sim.vector_sim import random_starts
+from sapientino_contract.dynamics import (Action, DEFAULT_DYNAMICS, Dynamics, RobotState,
+                                          initial_state, start_event, step, to_ros, wrap_degrees)
+from sapientino_contract.maps import DEFAULT_INITIAL_CELL, GridMap, load_map, parse_map
+from sapientino_contract.vector_sim import random_starts
 
 
 class SapientinoEnv(gym.Env):
@@ -37,8 +37,10 @@ class SapientinoEnv(gym.Env):
     def __init__(self, map_name: str | None = None, map_text: str | None = None,
                  initial_cell: tuple[int, int] | None = None, initial_theta_deg: float = 90.0,
                  random_start: bool = False, render_mode: str | None = None,
-                 turn_deg: float = 30.0, accel: float = 0.1, v_min: float = 0.0,
-                 v_max: float = 0.4, dt: float = 1.0, grid: GridMap | None = None) -> None:
+                 turn_deg: float = DEFAULT_DYNAMICS.turn_deg,
+                 accel: float = DEFAULT_DYNAMICS.accel, v_min: float = DEFAULT_DYNAMICS.v_min,
+                 v_max: float = DEFAULT_DYNAMICS.v_max, dt: float = DEFAULT_DYNAMICS.dt,
+                 grid: GridMap | None = None) -> None:
         given = [g for g in (map_name, map_text, grid) if g is not None]
         if len(given) > 1:
             raise ValueError('give one of map_name, map_text or grid')

@@ -5,7 +5,8 @@ start state to the step that reaches the DFA's accepting state.
 
 Search. Every action costs one step, so breadth-first search over the product state
 ``(x, y, theta, v, dfa_state)`` finds the fewest steps. The successors are computed with
-:class:`sapientino_sim.vector_sim.VectorSim` (bit-identical to :func:`sapientino_sim.dynamics.step`)
+:class:`sapientino_contract.vector_sim.VectorSim` (bit-identical to
+:func:`sapientino_contract.dynamics.step`)
 on a whole BFS layer at once, and the DFA steps through the task's numpy tables
 (``next_state / terminal / success[u, symbol]``). States that enter a failure state are dropped
 (the episode ends there); the first layer with a successful transition gives the answer.
@@ -45,9 +46,9 @@ from typing import Protocol
 
 import numpy as np
 
-from sapientino_sim.dynamics import Action, Dynamics, RobotState, start_event, step
-from sapientino_sim.maps import GridMap
-from sapientino_sim.vector_sim import VectorSim
+from sapientino_contract.dynamics import Action, Dynamics, RobotState, start_event, step
+from sapientino_contract.maps import GridMap
+from sapientino_contract.vector_sim import VectorSim
 
 #: Default position resolution of the search key, cells.
 DEFAULT_RESOLUTION = 0.05

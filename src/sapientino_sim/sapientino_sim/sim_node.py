@@ -9,18 +9,16 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 
-from sapientino_sim.dynamics import to_ros
-from sapientino_sim.maps import GridMap
+from sapientino_contract.dynamics import to_ros
+from sapientino_contract.maps import GridMap
+from sapientino_contract.node_main import run_node
 from sapientino_sim.simulator import ConfigError, SimConfig, Simulator, twist_command
 
-import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -235,31 +233,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except ConfigError as err:
-        print(f'sim_node: {err}', file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RuntimeError, SystemError) as error:
-        # On SIGINT rclpy's signal handler shuts the context down; a take already under way
-        # then fails with a RuntimeError instead of ExternalShutdownException, or with a
-        # SystemError caused by the KeyboardInterrupt when it lands in a message constructor
-        # that rclpy's C++ take called.
-        if rclpy.ok() and not isinstance(error.__cause__, KeyboardInterrupt):
-            raise
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if code:
-        sys.exit(code)
+    run_node('sim_node', SimNode, args, config_errors=(ConfigError,))
 
 
 if __name__ == '__main__':

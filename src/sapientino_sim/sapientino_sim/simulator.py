@@ -10,11 +10,11 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from sapientino_sim.dynamics import (DEG2RAD, Dynamics, RobotState, command_from_twist,
-                                     round_turn, start_event, step_command,
-                                     wrap_degrees)
-from sapientino_sim.maps import GridMap, MapError, load_map
-from sapientino_sim.vector_sim import random_start_speed, random_starts
+from sapientino_contract.dynamics import (DEFAULT_DYNAMICS, DEG2RAD, Dynamics, RobotState,
+                                          command_from_twist, round_turn, start_event,
+                                          step_command, wrap_degrees)
+from sapientino_contract.maps import GridMap, MapError, load_map
+from sapientino_contract.vector_sim import random_start_speed, random_starts
 
 MODES = ('lockstep', 'realtime')
 #: Largest |linear.x| (m/s) passed on; anything larger is clipped to v_max by the dynamics
@@ -47,11 +47,11 @@ class SimConfig:
     from those FORWARD reaches (0 = always at rest)."""
     seed: int = 0
     """Seed of the random starts."""
-    turn_deg: float = 30.0
-    accel: float = 0.1
-    v_min: float = 0.0
-    v_max: float = 0.4
-    dt: float = 1.0
+    turn_deg: float = DEFAULT_DYNAMICS.turn_deg
+    accel: float = DEFAULT_DYNAMICS.accel
+    v_min: float = DEFAULT_DYNAMICS.v_min
+    v_max: float = DEFAULT_DYNAMICS.v_max
+    dt: float = DEFAULT_DYNAMICS.dt
     mode: str = 'lockstep'
     """``lockstep`` (one step per cmd_vel) or ``realtime`` (a step every 1/rate s)."""
     rate: float = 10.0

@@ -23,7 +23,7 @@ and ``map``. This module turns them back into the agent's experiences and trains
 4. **Training.** A :class:`~crm_agent.learner.Learner` with the recorded number of DFA states
    runs ``--updates`` DQN updates (:func:`crm_agent.dqn.update`) on a replay buffer holding the
    whole dataset, then is saved in the checkpoint format of ``agent_node`` and evaluated
-   greedily (:mod:`crm_agent.evaluation`) on the recorded map.
+   greedily (:mod:`sapientino_train.evaluation`) on the recorded map.
 
 No rclpy node here; messages are decoded with rclpy's deserializer through
 :class:`sapientino_bag.bag_reader.BagReader`.
@@ -44,18 +44,26 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from automaton_monitor.description import DescriptionError
+from automaton_monitor.task import Task
 from crm_agent.checkpoint import save_checkpoint
-from crm_agent.lookahead import MapModel, attach_lookahead, walls_from_occupancy
-from crm_agent.crm import (CounterfactualTables, DfaStepRecord, concat_transitions,
-                           crm_from_tables, decision_states, parse_dfa_step, tables_from_task)
-from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
-from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
-from crm_agent.features import OBS_DIM, Extent, odometry_features_batch, yaw_from_quaternion
+from crm_agent.crm import (CounterfactualTables, concat_transitions, crm_from_tables,
+                           decision_states, tables_from_task)
+from crm_agent.dqn import DQNConfig
+from crm_agent.options import add_arguments, from_arguments
+from crm_agent.features import Extent, OBS_DIM, odometry_features_batch, yaw_from_quaternion
 from crm_agent.learner import Learner
-from crm_agent.return_bounds import describe as describe_bounds
-from crm_agent.return_bounds import return_bounds
+from crm_agent.lookahead import MapModel, attach_lookahead, walls_from_occupancy
 from crm_agent.replay_buffer import Transitions
+from crm_agent.return_bounds import describe as describe_bounds, return_bounds
 from crm_agent.twist import Action, TwistCommand, action_to_twist
+from sapientino_bag.bag_reader import BagReader
+from sapientino_bag.errors import BagError
+from sapientino_contract.dfa_step import DfaStep, decode_dfa_step
+from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
+from sapientino_contract.maps import (BLANK, COLOUR_LEGEND, DEFAULT_INITIAL_CELL, MapError, WALL,
+                                      load_map, parse_map)
+from sapientino_train.evaluation import EVAL_SEED, EvalResult, evaluate
 
 #: Topics read from a bag, relative to a robot namespace.
 STEP_TOPIC = 'dfa/step'
@@ -94,7 +102,7 @@ class OdometrySample:
 class RecordedStep:
     """Step k of a recorded episode: the monitor's record and the messages published with it."""
 
-    record: DfaStepRecord
+    record: DfaStep
     odom: OdometrySample | None = None      # odom #k (None: not in the bag)
     colour: str | None = None               # colour #k data ('' = no event; None: missing)
     command: TwistCommand | None = None     # the cmd_vel sent after odom #k (None: none)
@@ -143,8 +151,6 @@ def map_text_from_messages(grid_msg, markers_msg) -> str:
     Walls are cells of occupancy >= 50 (:func:`crm_agent.lookahead.walls_from_occupancy`);
     each ADD marker (namespace = colour name) colours the cell under its position.
     """
-    from sapientino_sim.maps import BLANK, COLOUR_LEGEND, WALL
-
     width, height = int(grid_msg.info.width), int(grid_msg.info.height)
     walls = walls_from_occupancy(width, height, list(grid_msg.data))
     cells = [[WALL if walls[row, col] else BLANK for col in range(width)]
@@ -162,9 +168,6 @@ def map_text_from_messages(grid_msg, markers_msg) -> str:
 
 def read_bag(path: str | Path) -> list[RobotRecording]:
     """Every robot namespace of one bag as recorded episodes; OfflineError naming the bag."""
-    from sapientino_bag.bag_reader import BagReader
-    from sapientino_bag.errors import BagError
-
     bag = str(path)
     try:
         reader = BagReader(path)
@@ -248,7 +251,7 @@ def _robot_recording(bag: str, ns: str, events: list, latched: dict) -> RobotRec
             continue
         offset, data = payload
         try:
-            record = parse_dfa_step(data, n_states, offset)
+            record = decode_dfa_step(data, n_states, offset)
         except ValueError:
             problems['malformed dfa/step records'] += 1
             odoms, colours, commands = [], [], []
@@ -280,8 +283,10 @@ def _robot_recording(bag: str, ns: str, events: list, latched: dict) -> RobotRec
 
 # ---- 2. and 3. transitions, relabelled -----------------------------------------------------
 
-def action_from_twist(command: TwistCommand, v_last: float, turn_deg: float = 30.0,
-                      accel: float = 0.1, dt: float = 1.0,
+def action_from_twist(command: TwistCommand, v_last: float,
+                      turn_deg: float = DEFAULT_DYNAMICS.turn_deg,
+                      accel: float = DEFAULT_DYNAMICS.accel,
+                      dt: float = DEFAULT_DYNAMICS.dt,
                       tolerance: float = TWIST_TOLERANCE) -> int | None:
     """The discrete action whose Twist (from the last odometry speed ``v_last``, m/s) equals
     ``command``, or None: angular.z sign gives LEFT/RIGHT, linear.x against ``v_last`` gives
@@ -294,7 +299,7 @@ def action_from_twist(command: TwistCommand, v_last: float, turn_deg: float = 30
     return None
 
 
-def implied_symbol(record: DfaStepRecord, tables: CounterfactualTables) -> int | None:
+def implied_symbol(record: DfaStep, tables: CounterfactualTables) -> int | None:
     """The colour symbol whose column of the DFA tables reproduces the record's table.
 
     Symbols with identical columns give identical experiences, so the first one is as good as
@@ -441,9 +446,6 @@ def build_dataset(recordings: list[RobotRecording], dynamics, use_crm: bool = Tr
     Every recording must carry the same task; the feature extent comes from the recorded
     ``map`` (or ``extent`` where a bag has none). OfflineError naming the bag otherwise.
     """
-    from automaton_monitor.description import DescriptionError
-    from automaton_monitor.task import Task
-
     if not recordings:
         raise OfflineError('no recordings to learn from')
     first = recordings[0]
@@ -528,13 +530,13 @@ class OfflineOptions:
     """map for the evaluation (seed name or file); empty = rebuilt from the bag's map topics"""
     evaluate: bool = True
     """run the greedy evaluation on the simulator core (measurement only, not training)"""
-    turn_deg: float = 30.0
+    turn_deg: float = DEFAULT_DYNAMICS.turn_deg
     """heading change of LEFT/RIGHT of the recorded robot (degrees)"""
-    accel: float = 0.1
+    accel: float = DEFAULT_DYNAMICS.accel
     """speed change of FORWARD/BACKWARD of the recorded robot (m/s per step)"""
-    dt: float = 1.0
+    dt: float = DEFAULT_DYNAMICS.dt
     """step length of the recorded robot (s)"""
-    v_max: float = 0.4
+    v_max: float = DEFAULT_DYNAMICS.v_max
     """top speed of the recorded robot (m/s), the scale of the velocity features"""
     quiet: bool = False
     """no progress lines"""
@@ -555,8 +557,6 @@ class OfflineResult:
 def evaluation_map(options: OfflineOptions, dataset: Dataset, bag: str):
     """The GridMap to evaluate on: ``options.map`` or the map rebuilt from the bag, started in
     the cell every recorded episode started in (else the default start cell)."""
-    from sapientino_sim.maps import DEFAULT_INITIAL_CELL, MapError, load_map, parse_map
-
     cells = dataset.start_cells
     initial = next(iter(cells)) if len(cells) == 1 else DEFAULT_INITIAL_CELL
     try:
@@ -577,9 +577,6 @@ def evaluation_map(options: OfflineOptions, dataset: Dataset, bag: str):
 
 def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> OfflineResult:
     """Read the bags, relabel, train ``options.updates`` steps, save and evaluate."""
-    from automaton_monitor.task import Task
-    from sapientino_sim.dynamics import Dynamics
-
     config = config or DQNConfig()
     if not options.bags:
         raise OfflineError('no bag given')
@@ -599,7 +596,6 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
         recordings += read_bag(bag)
     map_extent = None
     if options.map:
-        from sapientino_sim.maps import MapError, load_map
         try:
             grid = load_map(options.map)
         except MapError as exc:
@@ -676,7 +672,8 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
             best_path = save_checkpoint(checkpoints / 'best.pt', learner, dataset.description,
                                         dataset.extent, options.map, {**metadata,
                                                                       'evaluation': row},
-                                        include_buffer=False, map_model=map_model)
+                                        include_buffer=False, map_model=map_model,
+                                        dynamics=dynamics)
         return row
 
     last_info = None
@@ -693,7 +690,7 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
     last_path = save_checkpoint(checkpoints / 'last.pt', learner, dataset.description,
                                 dataset.extent, options.map, {**metadata,
                                                               'evaluation': evaluation},
-                                include_buffer=False, map_model=map_model)
+                                include_buffer=False, map_model=map_model, dynamics=dynamics)
     result = OfflineResult(info, learner.updates, round(wall, 3), evaluation, best,
                            str(last_path), str(best_path) if best_path else None, evaluations)
     summary = {'options': {f.name: getattr(options, f.name) for f in fields(options)},
@@ -713,41 +710,18 @@ def build_parser() -> argparse.ArgumentParser:
                     'description; writes a checkpoint agent_node loads and evaluates it '
                     'greedily.')
     parser.add_argument('bags', nargs='+', metavar='BAG', help='bag folder or .mcap file')
-    helps = _option_help()
-    for f in fields(OfflineOptions):
-        if f.name == 'bags':
-            continue
-        flag = '--' + f.name.replace('_', '-')
-        default = getattr(OfflineOptions(), f.name)
-        if isinstance(default, bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default,
-                                help=f'{helps[f.name]} (default: {default})')
-        else:
-            parser.add_argument(flag, type=type(default), default=default,
-                                required=f.name == 'out',
-                                help=f'{helps[f.name]} (default: {default!r})')
+    add_arguments(parser, OfflineOptions, exclude=('bags',), required=('out',))
     parser.add_argument('--threads', type=int, default=1, help='torch CPU threads (default: 1)')
-    add_config_arguments(parser, DQNConfig())
+    add_arguments(parser, DQNConfig, 'DQN hyperparameters')
     return parser
-
-
-def _option_help() -> dict[str, str]:
-    import ast
-    import inspect
-    import textwrap
-
-    body = ast.parse(textwrap.dedent(inspect.getsource(OfflineOptions))).body[0].body
-    return {node.target.id: str(nxt.value.value).strip() for node, nxt in zip(body, body[1:])
-            if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
-            and isinstance(nxt.value, ast.Constant)}
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     torch.set_num_threads(max(1, args.threads))
-    options = OfflineOptions(**{f.name: getattr(args, f.name) for f in fields(OfflineOptions)})
+    options = from_arguments(OfflineOptions, args)
     try:
-        result = train_offline(options, config_from_args(args))
+        result = train_offline(options, from_arguments(DQNConfig, args))
     except (OfflineError, ValueError, OSError) as exc:
         print(f'train_offline: {exc}', file=sys.stderr)
         return 2

@@ -17,6 +17,8 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from crm_agent.features import Extent, map_state_features
+from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.vector_sim import VectorSim, random_starts
 
 #: The evaluation starts are the same for every run: drawn from this seed.
 EVAL_SEED = 20240607
@@ -51,8 +53,6 @@ class EvalResult:
 def evaluation_starts(grid, dyn, n_random: int = 100, eval_seed: int = EVAL_SEED
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x, y, theta_deg) of the fixed start (index 0) and ``n_random`` random starts."""
-    from sapientino_sim.vector_sim import random_starts
-
     x, y, theta = random_starts(grid, dyn, np.random.default_rng(eval_seed), n_random)
     col, row = grid.initial_cell
     return (np.concatenate([[float(col)], x]), np.concatenate([[float(row)], y]),
@@ -74,9 +74,6 @@ def rollouts(policy: Policy, grid, task, x: np.ndarray, y: np.ndarray, theta: np
              dyn=None, max_steps: int = 500, on_step: StepHook | None = None) -> Rollouts:
     """Greedy episodes of ``policy`` from the starts ``(x, y, theta)``, all at once, until goal,
     failure or ``max_steps``; ``on_step`` sees every step (diagnostics)."""
-    from sapientino_sim.dynamics import Dynamics
-    from sapientino_sim.vector_sim import VectorSim
-
     dyn = dyn or Dynamics()
     extent = Extent(grid.cols, grid.rows, dyn.v_max)
     n = x.shape[0]
@@ -112,8 +109,6 @@ def evaluate(policy: Policy, grid, task, dyn=None, n_random: int = 100,
 
     ``task`` is an ``automaton_monitor.task.Task`` (its numpy tables); ``grid`` a ``GridMap``.
     """
-    from sapientino_sim.dynamics import Dynamics
-
     dyn = dyn or Dynamics()
     x, y, theta = evaluation_starts(grid, dyn, n_random, eval_seed)
     n = x.shape[0]

@@ -1,6 +1,6 @@
 """Headless trainer: the fast training path (issue 7). No ROS here.
 
-The same cores as the ROS graph -- ``sapientino_sim.vector_sim.VectorSim`` for the robots,
+The same cores as the ROS graph -- ``sapientino_contract.vector_sim.VectorSim`` for the robots,
 ``automaton_monitor.task.Task`` for the DFA and reward, :class:`crm_agent.learner.Learner` for
 the agent -- without DDS in between: N robots are stepped at once in numpy, CRM relabels every
 step from the task's tables, and the learner trains on the same schedule as in ``agent_node``
@@ -8,7 +8,8 @@ step from the task's tables, and the learner trains on the same schedule as in `
 node's and load in ``agent_node`` unchanged.
 
 Every ``eval_every`` finished training episodes it runs the greedy evaluation of
-:mod:`crm_agent.evaluation` (100 random starts + the fixed start) and keeps the best checkpoint.
+:mod:`sapientino_train.evaluation` (100 random starts + the fixed start) and keeps the best
+checkpoint.
 
     train_headless --map map2_easy --episodes 100 --seed 0 --run-dir runs/headless_map2
 """
@@ -25,16 +26,22 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from automaton_monitor.shaping import RewardSettings
+from automaton_monitor.task import Task
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from crm_agent.crm import crm_from_tables, tables_from_task
-from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
-from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
-from crm_agent.features import OBS_DIM, Extent, map_state_features
+from crm_agent.dqn import DQNConfig
+from crm_agent.options import add_arguments, from_arguments
+from crm_agent.features import Extent, OBS_DIM, map_state_features
 from crm_agent.learner import Learner
+from crm_agent.lookahead import MapModel, attach_lookahead
 from crm_agent.return_bounds import return_bounds
-from crm_agent.learning_curve import plot_learning_curve
-from crm_agent.run_log import RunLog
+from crm_agent.run_report import RunReport, episode_row
 from crm_agent.twist import Action
+from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.maps import SEED_TASKS, load_map
+from sapientino_contract.vector_sim import VectorSim, random_start_speed
+from sapientino_train.evaluation import EVAL_SEED, EvalResult, evaluate
 
 
 @dataclass
@@ -107,8 +114,6 @@ class TrainResult:
 
 
 def seed_task_string(map_name: str) -> str:
-    from sapientino_sim.maps import SEED_TASKS
-
     if map_name not in SEED_TASKS:
         raise ValueError(f'--task is required for map {map_name!r} (not a seed map)')
     return ','.join(SEED_TASKS[map_name])
@@ -126,12 +131,6 @@ class HeadlessTrainer:
     """One training run; :meth:`run` returns a :class:`TrainResult`."""
 
     def __init__(self, options: TrainerOptions, config: DQNConfig) -> None:
-        from automaton_monitor.shaping import RewardSettings
-        from automaton_monitor.task import Task
-        from sapientino_sim.dynamics import Dynamics
-        from sapientino_sim.maps import load_map
-        from sapientino_sim.vector_sim import VectorSim
-
         if options.robots < 1 or options.episodes < 1 or options.max_episode_steps < 1:
             raise ValueError('robots, episodes and max_episode_steps must be positive')
         if not 0.0 <= options.random_start_speed <= 1.0:
@@ -161,8 +160,6 @@ class HeadlessTrainer:
             loaded_model = None
         # What the robots learn of the map as they go (the walls are the map's): greedy actions
         # with config.lookahead > 0 look ahead through it; kept in every checkpoint.
-        from crm_agent.lookahead import MapModel, attach_lookahead
-
         if loaded_model is not None and loaded_model.walls.shape == self.grid.blocked_grid.shape:
             self.map_model = loaded_model
         else:
@@ -176,7 +173,7 @@ class HeadlessTrainer:
         self.start_rng = np.random.default_rng([options.seed, 1])  # own stream for the starts
         # Start speeds from a stream of their own: the start cells and headings stay the same.
         self.speed_rng = np.random.default_rng([options.seed, 2])
-        self.log = RunLog(options.run_dir or None, options.tensorboard)
+        self.report = RunReport(options.run_dir or None, '', options.tensorboard, options.quiet)
         self.checkpoint_dir = Path(options.run_dir) / 'checkpoints' if options.run_dir else None
 
     # -- episodes -----------------------------------------------------------------------------
@@ -203,8 +200,6 @@ class HeadlessTrainer:
         if not self.options.random_start:
             col, row = self.grid.initial_cell
             return np.array([float(col)]), np.array([float(row)]), np.array([90.0]), 0.0
-        from sapientino_sim.vector_sim import random_start_speed
-
         x, y, theta = self.sim.random_starts(self.start_rng, 1)
         return x, y, theta, random_start_speed(self.dyn, self.speed_rng,
                                                self.options.random_start_speed)
@@ -217,8 +212,7 @@ class HeadlessTrainer:
         row = {'episode': self.finished, 'env_steps': learner.env_steps,
                'updates': learner.updates, **result.to_dict(),
                'wall_s': round(time.monotonic() - wall_start, 3)}
-        self.evaluations.append(row)
-        self.log.evaluation(row)
+        self.report.evaluation(row)
         if result.solved:
             self.solved_streak += 1
             if self.first_solved is None:
@@ -231,16 +225,10 @@ class HeadlessTrainer:
                 self.best_path = save_checkpoint(
                     self.checkpoint_dir / 'best.pt', learner, self.description, self.extent,
                     self.options.map, self._metadata(row), include_buffer=False,
-                    map_model=self.map_model)
-        if not self.options.quiet:
-            recent = self.successes[-20:]
-            elapsed = time.monotonic() - wall_start
-            print(f'episode {self.finished:4d}/{self.options.episodes}  env steps '
-                  f'{learner.env_steps:7d}  eps {learner.epsilon:.2f}  train success (last '
-                  f'{len(recent)}) {np.mean(recent) if recent else 0:.0%}  eval success '
-                  f'{result.success_rate:.0%}  mean len {result.mean_length:.1f}  fixed start '
-                  f'{result.fixed_start_length if result.fixed_start_success else "fail"}  '
-                  f'SPS {learner.env_steps / max(elapsed, 1e-9):.0f}', flush=True)
+                    map_model=self.map_model, dynamics=self.dyn)
+        elapsed = time.monotonic() - wall_start
+        self.report.evaluation_progress(row, self.options.episodes, learner.epsilon,
+                                        learner.env_steps / max(elapsed, 1e-9))
         return result
 
     def _metadata(self, evaluation: dict | None = None) -> dict:
@@ -261,8 +249,7 @@ class HeadlessTrainer:
         self.ret = np.zeros(n, dtype=np.float64)
         self.active = np.zeros(n, dtype=bool)
         self.started = self.finished = 0
-        self.successes: list[float] = []
-        self.evaluations: list[dict] = []
+        self.evaluations = self.report.evaluations
         self.best: dict | None = None
         self.best_path: Path | None = None
         self.first_solved: tuple[int, int] | None = None
@@ -284,8 +271,8 @@ class HeadlessTrainer:
             infos = learner.observe(crm_from_tables(obs[idx], u, actions[idx], next_obs[idx], s,
                                                     self.tables, options.crm), len(idx))
             if infos and learner.updates % 100 < len(infos):
-                self.log.scalar('losses/td_loss', infos[-1].td_loss, learner.env_steps)
-                self.log.scalar('losses/q_values', infos[-1].q_mean, learner.env_steps)
+                self.report.scalar('losses/td_loss', infos[-1].td_loss, learner.env_steps)
+                self.report.scalar('losses/q_values', infos[-1].q_mean, learner.env_steps)
             terminal, success = task.terminal[u, s], task.success[u, s]
             self.ret[idx] += task.reward[u, s]
             self.length[idx] += 1
@@ -295,13 +282,10 @@ class HeadlessTrainer:
             for robot, ok in zip(ended, success[ended_mask]):
                 self.finished += 1
                 learner.episodes += 1
-                self.successes.append(float(ok))
-                self.log.episode({
-                    'episode': self.finished, 'robot': int(robot),
-                    'env_steps': learner.env_steps, 'updates': learner.updates,
-                    'length': int(self.length[robot]), 'return': float(self.ret[robot]),
-                    'success': bool(ok), 'epsilon': learner.epsilon, 'greedy': False,
-                    'wall_s': round(time.monotonic() - wall_start, 3)})
+                self.report.episode(episode_row(
+                    self.finished, int(robot), learner.env_steps, learner.updates,
+                    int(self.length[robot]), float(self.ret[robot]), bool(ok), learner.epsilon,
+                    False, time.monotonic() - wall_start))
             if len(ended):
                 self._start(ended)
                 next_obs[ended] = map_state_features(sim.x[ended], sim.y[ended],
@@ -315,7 +299,7 @@ class HeadlessTrainer:
                             and self.solved_streak >= options.stop_after_solved):
                         break
                 elapsed = time.monotonic() - wall_start
-                self.log.scalar('charts/SPS', (learner.env_steps - start_env_steps) /
+                self.report.scalar('charts/SPS', (learner.env_steps - start_env_steps) /
                                 max(elapsed, 1e-9), learner.env_steps)
             obs = next_obs
         if not (options.stop_after_solved and self.solved_streak >= options.stop_after_solved):
@@ -331,7 +315,7 @@ class HeadlessTrainer:
                                         self.description, self.extent, self.options.map,
                                         self._metadata(self.evaluations[-1]),
                                         include_buffer=self.options.save_buffer,
-                                        map_model=self.map_model)
+                                        map_model=self.map_model, dynamics=self.dyn)
         solved_from = None
         for row in reversed(self.evaluations):
             if not row['solved']:
@@ -341,7 +325,8 @@ class HeadlessTrainer:
             episodes=self.finished, env_steps=learner.env_steps, updates=learner.updates,
             wall_s=round(wall, 3),
             sps=round((learner.env_steps - start_env_steps) / max(wall, 1e-9), 1),
-            training_success_rate=float(np.mean(self.successes)) if self.successes else 0.0,
+            training_success_rate=(float(np.mean(self.report.train_success))
+                                   if self.report.train_success else 0.0),
             evaluations=self.evaluations, best=self.best,
             first_solved_episode=self.first_solved[0] if self.first_solved else None,
             first_solved_env_steps=self.first_solved[1] if self.first_solved else None,
@@ -352,11 +337,7 @@ class HeadlessTrainer:
                    'seed': self.options.seed, 'robots': self.options.robots,
                    **{k: v for k, v in result.to_dict().items() if k != 'evaluations'},
                    'config': self.config.to_dict()}
-        self.log.write_summary(summary)
-        self.log.close()
-        if self.options.run_dir:
-            plot_learning_curve(self.options.run_dir,
-                                title=f'{self.options.map}: {self.task_string} (headless)')
+        self.report.finish(summary, f'{self.options.map}: {self.task_string} (headless)')
         return result
 
 
@@ -372,40 +353,20 @@ def build_parser() -> argparse.ArgumentParser:
         prog='train_headless',
         description='Train the gated-expert DQN (+CRM) headless on many simulated robots at '
                     'once; same cores and checkpoint format as agent_node.')
-    helps = _option_help()
-    for f in fields(TrainerOptions):
-        flag = '--' + f.name.replace('_', '-')
-        default = getattr(TrainerOptions(), f.name)
-        if isinstance(default, bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default,
-                                help=f'{helps[f.name]} (default: {default})')
-        else:
-            parser.add_argument(flag, type=type(default), default=default,
-                                help=f'{helps[f.name]} (default: {default!r})')
+    add_arguments(parser, TrainerOptions)
     parser.add_argument('--threads', type=int, default=1,
                         help='torch CPU threads (default: 1)')
-    add_config_arguments(parser)
+    add_arguments(parser, DQNConfig, 'DQN hyperparameters')
     return parser
-
-
-def _option_help() -> dict[str, str]:
-    import ast
-    import inspect
-    import textwrap
-
-    body = ast.parse(textwrap.dedent(inspect.getsource(TrainerOptions))).body[0].body
-    return {node.target.id: str(nxt.value.value).strip() for node, nxt in zip(body, body[1:])
-            if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
-            and isinstance(nxt.value, ast.Constant)}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     torch.set_num_threads(max(1, args.threads))
-    options = TrainerOptions(**{f.name: getattr(args, f.name) for f in fields(TrainerOptions)})
+    options = from_arguments(TrainerOptions, args)
     try:
-        config = config_from_args(args)
+        config = from_arguments(DQNConfig, args)
         result = train(options, config)
     except (ValueError, OSError, CheckpointError) as exc:  # MapError, FormulaError: ValueError
         print(f'train_headless: {exc}', file=sys.stderr)

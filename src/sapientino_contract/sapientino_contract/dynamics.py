@@ -24,16 +24,16 @@ Why the rounding (round9/round12): a Twist carries ``angular.z = radians(turn_de
 ``linear.x = v + accel`` as float64; ``degrees(radians(30))`` is 29.999999999999996. Rounding the
 turn to 1e-9 degree and the speed to 1e-12 m/s makes the ROS path land on exactly the same
 floats as the discrete path. Both roundings are ``rint(value * 10**k) / 10**k`` so that numpy
-(:mod:`sapientino_sim.vector_sim`) reproduces them bit for bit.
+(:mod:`sapientino_contract.vector_sim`) reproduces them bit for bit.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import IntEnum
 
-from sapientino_sim.maps import GridMap
+from sapientino_contract.maps import GridMap
 
 #: Degrees -> radians; one constant shared with the vectorised stepper (bit-identical results).
 DEG2RAD = math.pi / 180.0
@@ -86,6 +86,24 @@ class Dynamics:
             raise ValueError(f'v_max must be >= v_min ({self.v_min}), got {self.v_max}')
         if self.dt <= 0.0:
             raise ValueError(f'dt must be > 0, got {self.dt}')
+
+    def to_dict(self) -> dict:
+        """The constants as plain numbers (stored in checkpoints)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Dynamics:
+        """Constants stored by :meth:`to_dict`; a missing one is the default (ValueError on an
+        unknown name or a bad value)."""
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f'unknown dynamics constant(s): {", ".join(unknown)}')
+        return cls(**data)
+
+
+#: The contract's dynamics (turn 30 degrees, acceleration 0.1 m/s per step, speed in [0, 0.4]
+#: m/s, step 1 s): the one place these numbers are written; every default elsewhere reads them.
+DEFAULT_DYNAMICS = Dynamics()
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,13 +1,13 @@
 """Many Sapientino robots stepped at once with numpy (the fast, headless training path).
 
-No ROS here. ``VectorSim`` applies exactly the rules of :mod:`sapientino_sim.dynamics` to n
+No ROS here. ``VectorSim`` applies exactly the rules of :mod:`sapientino_contract.dynamics` to n
 independent robots on one map, and gives bit-identical states (tested against
 ``dynamics.step`` on random action sequences). Colour events are integer codes: -1 = no event,
 otherwise an index into ``grid.colour_names`` (every legend colour, sorted alphabetically:
 blue, green, orange, pink, red, yellow).
 
 Exactness: numpy's vectorised ``cos``/``sin`` may differ from ``math.cos`` in the last bit, so
-the trigonometry is evaluated by :func:`~sapientino_sim.dynamics.heading_cos_sin` (exact at
+the trigonometry is evaluated by :func:`~sapientino_contract.dynamics.heading_cos_sin` (exact at
 the axis headings) once per distinct heading (headings are few: multiples of ``turn_deg``) and
 gathered; everything else is IEEE arithmetic that numpy and
 Python perform identically.
@@ -19,9 +19,9 @@ import math
 
 import numpy as np
 
-from sapientino_sim.dynamics import (SPEED_DECIMALS, TURN_DECIMALS, Action, Dynamics,
+from sapientino_contract.dynamics import (SPEED_DECIMALS, TURN_DECIMALS, Action, Dynamics,
                                      heading_cos_sin)
-from sapientino_sim.maps import GridMap
+from sapientino_contract.maps import GridMap
 
 _TURN_SCALE = 10.0 ** TURN_DECIMALS
 _SPEED_SCALE = 10.0 ** SPEED_DECIMALS

@@ -1,0 +1,150 @@
+"""What ``agent_node`` decides at start-up, once the task and the map are known (no ROS here).
+
+* the task: :func:`parse_description` checks the monitor's ``dfa/description``;
+  :func:`task_key` is what must agree between robots and with a checkpoint;
+* the learner: the checkpoint's (same task) or a new one (:func:`make_learner`);
+* the map model and lookahead greedy actions look through (:func:`attach_agent_lookahead`);
+* the run's ``summary.json`` (:func:`agent_summary`).
+
+Every function returns what the node logs; none logs itself.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from automaton_monitor.task import Task
+from crm_agent.agent_options import AgentOptions, ConfigError
+from crm_agent.checkpoint import Checkpoint
+from crm_agent.dqn import DQNConfig
+from crm_agent.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
+from crm_agent.learner import Learner
+from crm_agent.lockstep import Odometry
+from crm_agent.lookahead import MapModel, attach_lookahead
+from crm_agent.run_report import RunReport
+
+
+def parse_description(text: str) -> dict:
+    """The DFA description JSON of ``dfa/description``; ValueError naming the problem."""
+    try:
+        description = json.loads(text)
+        n = int(description['n_states'])
+        accepting, failure = list(description['accepting']), list(description['failure'])
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f'unusable DFA description ({error})') from None
+    if n < 1 or any(not 0 <= int(u) < n for u in accepting + failure):
+        raise ValueError('unusable DFA description (states outside 0..n_states-1)')
+    return description
+
+
+def odometry_from_message(msg, extent: Extent | None) -> Odometry:
+    """What the agent uses of a ``nav_msgs/Odometry`` (read by attribute); ValueError naming
+    the problem (a non-finite pose or twist, no map extent yet)."""
+    pose, q = msg.pose.pose.position, msg.pose.pose.orientation
+    v = msg.twist.twist.linear.x
+    if not all(math.isfinite(x) for x in (pose.x, pose.y, q.x, q.y, q.z, q.w, v)):
+        raise ValueError('non-finite pose or twist')
+    if extent is None:
+        raise ValueError('map extent not known yet')
+    yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
+    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return Odometry(odometry_features(pose.x, pose.y, yaw, v, extent), float(v), stamp)
+
+
+def task_key(description: dict) -> tuple:
+    """What must agree between a checkpoint's task and the monitor's: the DFA itself."""
+    return (int(description.get('n_states', -1)), json.dumps(description.get('transitions'),
+                                                             sort_keys=True),
+            tuple(description.get('accepting', ())), tuple(description.get('failure', ())))
+
+
+def gamma_warning(description: dict, gamma: float) -> str | None:
+    """A warning when the monitor shapes with another gamma than the learner's."""
+    shaping_gamma = description.get('reward', {}).get('gamma')
+    if shaping_gamma is not None and description['reward'].get('shaping') == 'potential' and abs(
+            float(shaping_gamma) - gamma) > 1e-12:
+        return (f'the monitor shapes with gamma {shaping_gamma} but the learner uses gamma '
+                f'{gamma}: potential shaping then changes the optimal policy')
+    return None
+
+
+def make_learner(options: AgentOptions, config: DQNConfig, description: dict,
+                 checkpoint: Checkpoint | None) -> tuple[Learner, str | None]:
+    """The checkpoint's learner (its task must be the monitor's) or a new one; and a line to
+    log."""
+    if checkpoint is None:
+        return Learner(OBS_DIM, int(description['n_states']), config, options.seed), None
+    if task_key(checkpoint.dfa_description) != task_key(description):
+        raise ConfigError(
+            f'checkpoint {options.checkpoint} was trained on task '
+            f'{checkpoint.dfa_description.get("formula")!r} '
+            f'({checkpoint.learner.n_dfa_states} DFA states); the monitor runs '
+            f'{description.get("formula")!r} ({description["n_states"]} states)')
+    learner = checkpoint.learner
+    return learner, (f'loaded {options.checkpoint}: {learner.env_steps} env steps, '
+                     f'{learner.episodes} episodes (its stored hyperparameters are used)')
+
+
+def attach_agent_lookahead(learner: Learner, options: AgentOptions, task: Task, extent: Extent,
+                           checkpoint: Checkpoint | None, map_walls: np.ndarray | None
+                           ) -> tuple[MapModel | None, tuple[str, str] | None]:
+    """The map model greedy actions look ahead through -- the checkpoint's, or the walls of
+    the ``map`` topic with the colours still to be learned -- attached to ``learner`` when its
+    configuration and the mode ask for a lookahead. Returns the model and what to log,
+    ``(level, text)`` with level ``info`` or ``warning``."""
+    shape = (extent.height, extent.width)
+    model, source = None, None
+    if checkpoint is not None and checkpoint.map_model is not None and (
+            checkpoint.map_model.walls.shape == shape):
+        model, source = checkpoint.map_model, "the checkpoint's map model"
+    elif map_walls is not None and map_walls.shape == shape:
+        model, source = MapModel(map_walls), "the map topic's walls"
+    lookahead = learner.config.lookahead
+    learner.lookahead = None
+    if lookahead <= 0:
+        return model, None
+    if not options.lockstep and not options.realtime_lookahead:
+        return model, ('info', f'real-time control: greedy actions are plain greedy, not '
+                       f"{lookahead} steps ahead (the robot moves between decisions, which the "
+                       f"lookahead's discrete steps do not model; realtime_lookahead:=true "
+                       f'looks ahead anyway)')
+    if model is None:
+        return None, ('warning', f'lookahead {lookahead} needs the walls (the map topic) or a '
+                      f'checkpoint with a map model; neither is here: greedy actions are plain '
+                      f'greedy')
+    attach_lookahead(learner, model, task, extent, options.dynamics)
+    return model, ('info', f'greedy actions look {lookahead} steps ahead through {source}')
+
+
+def agent_summary(options: AgentOptions, report: RunReport, learner: Learner | None,
+                  description: dict | None, episodes: int, misaligned: int, restarted: int,
+                  start_env_steps: int, interrupted: bool, checkpoint_path) -> dict:
+    """``summary.json`` of an ``agent_node`` run."""
+    greedy = report.greedy_rows
+    wall = report.elapsed
+    train_success = report.train_success
+    return {
+        'mode': options.mode, 'interrupted': interrupted,
+        'task': (description or {}).get('formula'),
+        'crm': options.crm, 'robots': options.robot_names,
+        'episodes': episodes,
+        'success_rate': float(np.mean(train_success)) if train_success else (
+            float(np.mean([r['success'] for r in greedy])) if greedy and not options.train
+            else None),
+        'greedy_episodes': len(greedy),
+        'greedy_success_rate': float(np.mean([r['success'] for r in greedy]))
+        if greedy else None,
+        'mean_greedy_steps': float(np.mean([r['length'] for r in greedy])) if greedy else None,
+        'env_steps': learner.env_steps if learner else 0,
+        'updates': learner.updates if learner else 0,
+        'replay_buffer': len(learner.buffer) if learner else 0,
+        'steps_per_s': round((learner.env_steps - start_env_steps) / max(wall, 1e-9), 1)
+        if learner else 0.0,
+        'misaligned_steps': misaligned,
+        'restarted_episodes': restarted,
+        'wall_time_s': round(wall, 2),
+        'checkpoint': str(checkpoint_path) if checkpoint_path else None,
+    }
