@@ -17,29 +17,23 @@ publish it best-effort as well as reliable ones; only the newest message counts 
 
 from __future__ import annotations
 
-import csv
 import json
 import time
 
 import numpy as np
 import torch
 
-from automaton_monitor.task import Task
 from crm_agent.agent_options import AgentOptions, ConfigError, dynamics_defaults
-from crm_agent.agent_setup import (agent_summary, attach_agent_lookahead, gamma_warning,
-                                   make_learner, odometry_from_message, parse_description,
-                                   task_key)
+from crm_agent.agent_setup import (agent_summary, build_agent, gamma_warning,
+                                   odometry_from_message, parse_description, task_key)
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from crm_agent.crm import decision_states
 from crm_agent.dqn import DQNConfig
 from crm_agent.features import Extent
-from crm_agent.lockstep import (TRANSITION_FIELDS, Act, EpisodeOver, LockstepAgent, Phase,
-                                RobotLockstep)
+from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
 from crm_agent.lookahead import walls_from_occupancy
 from crm_agent.options import parameter_table
-from crm_agent.realtime import Drive, EpisodeEnd, LatestOdometry, RealtimeAgent
-from crm_agent.return_bounds import describe as describe_bounds, return_bounds
-from crm_agent.run_report import RunReport, episode_row, evaluation_row_from_greedy
+from crm_agent.realtime import Drive, EpisodeEnd, LatestOdometry
+from crm_agent.run_report import episode_row, evaluation_row_from_greedy
 from crm_agent.twist import action_to_twist
 from sapientino_contract.dfa_step import decode_dfa_step
 from sapientino_contract.node_main import run_node
@@ -212,49 +206,15 @@ class AgentNode(Node):
             self.control_timer = self.create_timer(self.o.control_period, self.on_control)
 
     def _build(self) -> None:
-        o, description = self.o, self.description
-        self.learner, loaded = make_learner(o, self.config, description, self.checkpoint)
-        if loaded:
-            self.get_logger().info(loaded)
-        self.task = Task.from_description(description)
-        self.map_model, note = attach_agent_lookahead(self.learner, o, self.task, self.extent,
-                                                      self.checkpoint, self.map_walls)
-        if note:
-            level, text = note
-            (self.get_logger().warning if level == 'warning' else self.get_logger().info)(text)
-        try:  # the bounds of the monitor's reward, which may differ from the checkpoint's
-            bounds = return_bounds(description, self.learner.config.gamma)
-        except ValueError as error:
-            self.get_logger().error(f'{error}; training without bounded bootstrapping')
-            bounds = None
-        self.learner.set_return_bounds(bounds)
-        n_states = int(description['n_states'])
-        decision = decision_states(n_states, description['accepting'], description['failure'])
-        transition_log = None
-        run_dir = o.run_dir or None
-        if run_dir and o.record_transitions:
-            self.report = RunReport(run_dir, 'agent_node')
-            self._transition_file = (self.report.run_dir / 'transitions.csv').open('w', newline='')
-            writer = csv.DictWriter(self._transition_file, TRANSITION_FIELDS)
-            writer.writeheader()
-            transition_log = writer.writerow
-        self.report = self.report or RunReport(run_dir, 'agent_node')
-        self.agent = LockstepAgent(self.learner, decision, o.crm, o.max_episode_steps, o.train,
-                                   o.episodes, o.eval_every, o.eval_episodes, transition_log,
-                                   self.map_model, self.extent,
-                                   (self.task.next_state, self.task.reward))
-        self.realtime = RealtimeAgent(
-            self.robot_names, lambda features, u: int(self.learner.act(
-                features[None], np.array([u]), greedy=True)[0]),
-            o.episodes, o.max_episode_steps, int(description['initial']),
-            description['accepting'], description['failure'], self.latest_odometry)
+        run = build_agent(self.o, self.config, self.description, self.extent, self.checkpoint,
+                          self.map_walls, self.latest_odometry)
+        for level, text in run.notes:
+            {'info': self.get_logger().info, 'warning': self.get_logger().warning,
+             'error': self.get_logger().error}[level](text)
+        self.learner, self.map_model, self.report = run.learner, run.map_model, run.report
+        self.agent, self.realtime = run.lockstep, run.realtime
+        self._transition_file = run.transition_file
         self.start_env_steps = self.learner.env_steps
-        self.get_logger().info(
-            f'task {description.get("formula")!r}: {n_states} DFA states '
-            f'({len(decision)} decision states), map extent {self.extent.width} x '
-            f'{self.extent.height}; starting {o.episodes} {o.mode} episodes')
-        if self.learner.config.bound_bootstrap:
-            self.get_logger().info(describe_bounds(self.learner.return_bounds, decision))
 
     # -- lockstep episodes --------------------------------------------------------------------
 

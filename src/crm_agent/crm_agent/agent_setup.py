@@ -4,6 +4,7 @@
   :func:`task_key` is what must agree between robots and with a checkpoint;
 * the learner: the checkpoint's (same task) or a new one (:func:`make_learner`);
 * the map model and lookahead greedy actions look through (:func:`attach_agent_lookahead`);
+* everything a run needs, put together (:func:`build_agent`);
 * the run's ``summary.json`` (:func:`agent_summary`).
 
 Every function returns what the node logs; none logs itself.
@@ -11,19 +12,24 @@ Every function returns what the node logs; none logs itself.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
+from typing import NamedTuple, TextIO
 
 import numpy as np
 
 from automaton_monitor.task import Task
 from crm_agent.agent_options import AgentOptions, ConfigError
 from crm_agent.checkpoint import Checkpoint
+from crm_agent.crm import decision_states
 from crm_agent.dqn import DQNConfig
 from crm_agent.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
 from crm_agent.learner import Learner
-from crm_agent.lockstep import Odometry
+from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
 from crm_agent.lookahead import MapModel, attach_lookahead
+from crm_agent.realtime import LatestOdometry, RealtimeAgent
+from crm_agent.return_bounds import describe as describe_bounds, return_bounds
 from crm_agent.run_report import RunReport
 
 
@@ -117,6 +123,65 @@ def attach_agent_lookahead(learner: Learner, options: AgentOptions, task: Task, 
                       f'greedy')
     attach_lookahead(learner, model, task, extent, options.dynamics)
     return model, ('info', f'greedy actions look {lookahead} steps ahead through {source}')
+
+
+class AgentRun(NamedTuple):
+    """What :func:`build_agent` puts together for one ``agent_node`` run."""
+
+    learner: Learner
+    map_model: MapModel | None
+    lockstep: LockstepAgent
+    realtime: RealtimeAgent
+    report: RunReport
+    transition_file: TextIO | None       # run_dir/transitions.csv, open (record_transitions)
+    notes: list[tuple[str, str]]         # (level, text) for the node's log, in order
+
+
+def build_agent(options: AgentOptions, config: DQNConfig, description: dict, extent: Extent,
+                checkpoint: Checkpoint | None, map_walls: np.ndarray | None,
+                odometry: dict[str, LatestOdometry]) -> AgentRun:
+    """The learner, map model, episode cores and report of a run on the monitor's task;
+    ConfigError when the checkpoint does not fit the task."""
+    notes: list[tuple[str, str]] = []
+    learner, loaded = make_learner(options, config, description, checkpoint)
+    if loaded:
+        notes.append(('info', loaded))
+    task = Task.from_description(description)
+    map_model, note = attach_agent_lookahead(learner, options, task, extent, checkpoint,
+                                             map_walls)
+    if note:
+        notes.append(note)
+    try:  # the bounds of the monitor's reward, which may differ from the checkpoint's
+        bounds = return_bounds(description, learner.config.gamma)
+    except ValueError as error:
+        notes.append(('error', f'{error}; training without bounded bootstrapping'))
+        bounds = None
+    learner.set_return_bounds(bounds)
+    n_states = int(description['n_states'])
+    decision = decision_states(n_states, description['accepting'], description['failure'])
+    report = RunReport(options.run_dir or None, 'agent_node')
+    transition_file, transition_log = None, None
+    if report.run_dir is not None and options.record_transitions:
+        transition_file = (report.run_dir / 'transitions.csv').open('w', newline='')
+        writer = csv.DictWriter(transition_file, TRANSITION_FIELDS)
+        writer.writeheader()
+        transition_log = writer.writerow
+    lockstep = LockstepAgent(learner, decision, options.crm, options.max_episode_steps,
+                             options.train, options.episodes, options.eval_every,
+                             options.eval_episodes, transition_log, map_model, extent,
+                             (task.next_state, task.reward))
+    realtime = RealtimeAgent(
+        options.robot_names,
+        lambda features, u: int(learner.act(features[None], np.array([u]), greedy=True)[0]),
+        options.episodes, options.max_episode_steps, int(description['initial']),
+        description['accepting'], description['failure'], odometry)
+    notes.append(('info', f'task {description.get("formula")!r}: {n_states} DFA states '
+                          f'({len(decision)} decision states), map extent {extent.width} x '
+                          f'{extent.height}; starting {options.episodes} {options.mode} '
+                          f'episodes'))
+    if learner.config.bound_bootstrap:
+        notes.append(('info', describe_bounds(learner.return_bounds, decision)))
+    return AgentRun(learner, map_model, lockstep, realtime, report, transition_file, notes)
 
 
 def agent_summary(options: AgentOptions, report: RunReport, learner: Learner | None,
