@@ -69,7 +69,8 @@ def test_agent_options_from_parameters_name_the_bad_one():
                              ({'crm': 'yes'}, "'crm' must be true or false"),
                              ({'robots': ['a', '/a']}, 'lists a namespace twice'),
                              ({'mode': 'eval'}, "needs parameter 'checkpoint'"),
-                             ({'lockstep': False}, "mode 'train' needs lockstep:=true"),
+                             ({'episode_reset': 'teleport'}, "'episode_reset' must be"),
+                             ({'learn_fraction': 1.5}, "'learn_fraction' must be in"),
                              ({'turn_deg': 400.0}, 'dynamics parameters: turn_deg')]:
         with pytest.raises(ConfigError, match=message):
             AgentOptions.from_parameters(agent_parameters(**changes))

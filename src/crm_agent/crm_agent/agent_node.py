@@ -33,6 +33,7 @@ from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
 from crm_agent.lookahead import walls_from_occupancy
 from crm_agent.options import parameter_table
 from crm_agent.realtime import Drive, EpisodeEnd, LatestOdometry
+from crm_agent.realtime_learning import TickClock
 from crm_agent.run_report import episode_row, evaluation_row_from_greedy
 from crm_agent.twist import action_to_twist
 from sapientino_contract.dfa_step import decode_dfa_step
@@ -93,12 +94,15 @@ class AgentNode(Node):
         elif self.checkpoint is not None:
             self.extent = self.checkpoint.extent
         self.map_walls: np.ndarray | None = None   # from the first robot's map topic
+        self.map_seen = False                      # a map message arrived (usable or not)
         self.map_model = self.learner = self.agent = self.realtime = self.report = None
         self.done, self.exit_code, self.aborted, self.start_env_steps = False, 0, 0, 0
         self._transition_file = None
         self.robots = {name: RobotLockstep(name) for name in self.robot_names}
         self.progress_at = {name: time.monotonic() for name in self.robot_names}
         self.cmd_pubs, self.reset_clients, self.dfa_reset_clients = {}, {}, {}
+        self.resume_services = {}
+        self.clock = TickClock(o.control_period, o.learn_fraction)
         self.latest_dfa_state: dict[str, int] = {}
         self.latest_odometry = {name: LatestOdometry() for name in self.robot_names}
         odom_qos = STEP_QOS if o.lockstep else REALTIME_ODOM_QOS
@@ -107,6 +111,10 @@ class AgentNode(Node):
             self.cmd_pubs[name] = self.create_publisher(Twist, _topic(name, 'cmd_vel'), STEP_QOS)
             self.reset_clients[name] = self.create_client(Trigger, _topic(name, 'reset'))
             self.dfa_reset_clients[name] = self.create_client(Trigger, _topic(name, 'dfa/reset'))
+            if not o.lockstep:  # "hold and wait": the operator resumes the robot's next episode
+                self.resume_services[name] = self.create_service(
+                    Trigger, _topic(name, 'resume_episode'),
+                    lambda request, response, n=name: self.on_resume(n, response))
             for msg_type, topic, callback, qos in (
                     (OdometryMsg, 'odom', self.on_odom, odom_qos),
                     (Float64MultiArray, 'dfa/step', self.on_dfa_step, STEP_QOS),
@@ -158,6 +166,7 @@ class AgentNode(Node):
         if abs(msg.info.resolution - 1.0) > 1e-9:
             self._warn(f'{_topic(robot, "map")} resolution is {msg.info.resolution} m; features '
                        f'assume 1 m cells')
+        self.map_seen = True
         if self.map_walls is None and len(msg.data) == extent.width * extent.height:
             self.map_walls = walls_from_occupancy(extent.width, extent.height, msg.data)
         if self.extent is None:
@@ -180,11 +189,15 @@ class AgentNode(Node):
         missing = []
         for name in self.robot_names:
             services = [self.dfa_reset_clients[name]]
-            if self.o.lockstep:
+            if self.o.lockstep or self.o.episode_reset == 'service':
                 services.append(self.reset_clients[name])
             missing += [f'service {c.srv_name}' for c in services if not c.service_is_ready()]
             if not self.o.lockstep and name not in self.latest_dfa_state:
                 missing.append(f'topic {_topic(name, "dfa/state")}')
+            # The walls of the map the robot is really on, when a map publisher exists (a
+            # checkpoint's map model must not win because it was there first).
+            if not self.map_seen and self.count_publishers(_topic(name, 'map')) > 0:
+                missing.append(f'topic {_topic(name, "map")}')
         if missing:
             self.get_logger().info(f'waiting for {", ".join(missing)}',
                                    throttle_duration_sec=WARN_PERIOD_S)
@@ -275,13 +288,16 @@ class AgentNode(Node):
                        f'than the held {held} ns (out of order or repeated): message dropped')
 
     def on_dfa_step(self, name: str, msg: Float64MultiArray) -> None:
-        if self.agent is None or not self.o.lockstep:
+        if self.agent is None or not (self.o.lockstep or self.o.train):
             return
         try:
             record = decode_dfa_step(msg.data, self.learner.n_dfa_states,
                                      int(msg.layout.data_offset))
         except ValueError as error:
             self._warn(f'{_topic(name, "dfa/step")}: message dropped ({error})')
+            return
+        if not self.o.lockstep:  # real-time training: folded into the next control tick
+            self.realtime.on_record(name, record)
             return
         self.robots[name].on_record(record)
         self._advance(name)
@@ -321,16 +337,30 @@ class AgentNode(Node):
         if row['greedy'] and self.o.train:
             recent = report.greedy_rows[-max(self.o.eval_episodes, 1):]
             report.evaluation(evaluation_row_from_greedy(
-                recent, self.agent.finished_train, learner.env_steps, learner.updates))
+                recent, self.finished_train, learner.env_steps, learner.updates))
         elif not row['greedy']:
             every = self.o.checkpoint_every
-            if every and self.agent.finished_train % every == 0:
+            if every and self.finished_train % every == 0:
                 self.save()
         sps = (learner.env_steps - self.start_env_steps) / max(report.elapsed, 1e-9)
         report.episode_progress(row, self.o.episodes, len(learner.buffer), sps)
+        if not self.o.lockstep and self.o.train:
+            timing = self.clock.summary()
+            self.get_logger().info(
+                f"control: {timing['control_ticks']} ticks, {timing['missed_deadlines']} "
+                f"missed deadlines ({timing['missed_deadlines_after_learning']} after "
+                f"learning), longest interval {timing['max_tick_interval_s']} s, "
+                f"{learner.updates} updates")
         report.scalar('charts/SPS', sps, learner.env_steps)
         if learner.last_update is not None:
             report.scalar('losses/td_loss', learner.last_update.td_loss, learner.env_steps)
+
+    @property
+    def finished_train(self) -> int:
+        """Training episodes finished (lockstep or real time)."""
+        if self.o.lockstep:
+            return self.agent.finished_train
+        return self.realtime.schedule.finished_train
 
     def check_progress(self) -> None:
         """Lockstep watchdog: a robot waiting too long for a step gets its episode restarted."""
@@ -352,6 +382,7 @@ class AgentNode(Node):
 
     def on_control(self) -> None:
         now = time.monotonic()
+        self.clock.start(now)
         for name in self.robot_names:
             try:
                 decision = self.realtime.control(name, now, self.o.odom_timeout)
@@ -367,32 +398,58 @@ class AgentNode(Node):
             except Exception as error:
                 self._warn(f'robot {name!r}: control failed ({error!r})', error=True)
                 self.cmd_pubs[name].publish(Twist())
+        if self.o.train and not self.done:
+            # Every command of this tick is out: learn in what is left of the period.
+            learner = self.learner
+            self.clock.learn(learner.updates_due, lambda: learner.train_due(max_updates=1),
+                             time.monotonic)
 
     def _realtime_episode_end(self, end: EpisodeEnd) -> None:
-        row = episode_row(len(self.report.greedy_rows) + 1, end.robot, 0, self.learner.updates,
-                          end.length, float('nan'), end.success, 0.0, True, self.report.elapsed)
+        learner, schedule = self.learner, self.realtime.schedule
+        number = schedule.finished_greedy if end.greedy else schedule.finished_train
+        row = episode_row(number, end.robot, learner.env_steps, learner.updates, end.length,
+                          float('nan') if end.episode_return is None else end.episode_return,
+                          end.success, 0.0 if end.greedy else learner.epsilon, end.greedy,
+                          self.report.elapsed)
         self._episode_over(row)
-        # Another episode if one is wanted and the robot can be reset, else it stays over.
-        clients = (self.dfa_reset_clients[end.robot], self.reset_clients[end.robot])
-        if self.realtime.started < self.realtime.episodes and all(
-                c.service_is_ready() for c in clients):
-            self._realtime_begin(end.robot)
+        name = end.robot
+        then = self.realtime.after_episode(name, self.o.episode_reset,
+                                           self.reset_clients[name].service_is_ready())
+        if then == 'hold':
+            self.get_logger().info(
+                f'robot {name!r}: episode over; holding still until '
+                f'{self.resume_services[name].srv_name} is called (std_srvs/Trigger)')
+        elif then in ('reset', 'continue'):
+            self._realtime_reset(name, move=then == 'reset')
         self.done = self.done or self.realtime.done
+
+    def on_resume(self, name: str, response: Trigger.Response) -> Trigger.Response:
+        """An operator put the robot where its next episode starts (``hold``)."""
+        if self.realtime is None or not self.realtime.resume(name):
+            response.success = False
+            response.message = f'robot {name!r} is not holding between episodes'
+            return response
+        self._realtime_reset(name, move=False)
+        response.success, response.message = True, f'robot {name!r}: next episode started'
+        self.done = self.done or self.realtime.done
+        return response
 
     def _realtime_begin(self, name: str) -> None:
         """Start a real-time episode: a new task episode in the monitor (``dfa/reset``), then
-        the robot's ``reset`` if it offers one; the robot holds still until both answered.
+        the robot's ``reset`` if it offers one (and ``episode_reset`` is not ``continue`` or
+        ``hold``); the robot holds still until both answered.
 
         The first episode of a run resets the monitor too: a robot that cannot reset is put
         back by hand, and the monitor may still hold the last run's goal state."""
         if self.realtime.begin(name):
-            self._realtime_reset(name)
+            self._realtime_reset(name, move=self.o.episode_reset in ('auto', 'service'))
         self.done = self.done or self.realtime.done
 
-    def _realtime_reset(self, name: str) -> None:
+    def _realtime_reset(self, name: str, move: bool = True) -> None:
+        """``dfa/reset``, then (``move`` and the robot offers it) the robot's ``reset``."""
         def retry(service: str, why: str) -> None:
             self._warn(f'{_topic(name, service)} failed ({why}); retrying', error=True)
-            self._realtime_reset(name)
+            self._realtime_reset(name, move)
 
         def after_robot_reset(future) -> None:
             why = _trigger_problem(future)
@@ -404,8 +461,12 @@ class AgentNode(Node):
             why = _trigger_problem(future)
             if why:
                 return retry('dfa/reset', why)
-            self.realtime.monitor_reset_done(name)
-            if self.reset_clients[name].service_is_ready():
+            try:
+                episode = int(json.loads(future.result().message)['episode'])
+            except Exception:  # a monitor that does not number its episodes
+                episode = None
+            self.realtime.monitor_reset_done(name, episode)
+            if move and self.reset_clients[name].service_is_ready():
                 self.reset_clients[name].call_async(Trigger.Request()).add_done_callback(
                     after_robot_reset)
             else:  # a robot that cannot reset: the episode starts where it stands
@@ -432,10 +493,14 @@ class AgentNode(Node):
         path = self.save() if self.o.train else None
         if path is None and self.checkpoint is not None:
             path = self.checkpoint.path
-        episodes = self.agent.finished_train if self.o.train else len(self.report.greedy_rows)
+        episodes = self.finished_train if self.o.train else len(self.report.greedy_rows)
+        misaligned = self.agent.misaligned if self.o.lockstep else self.realtime.misaligned
         summary = agent_summary(self.o, self.report, self.learner, self.description, episodes,
-                                self.agent.misaligned, self.aborted, self.start_env_steps,
+                                misaligned, self.aborted, self.start_env_steps,
                                 interrupted, path)
+        if not self.o.lockstep:
+            summary['control'] = self.clock.summary()
+            summary['dropped_records'] = self.realtime.dropped_records
         if self._transition_file is not None:
             self._transition_file.close()
             self._transition_file = None

@@ -16,6 +16,10 @@ from dataclasses import dataclass, field, fields
 from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
 
 MODES = ('train', 'eval')
+#: What follows a real-time episode's end (``episode_reset``): the robot's ``reset`` service,
+#: zero Twists until an operator resumes (``hold``), or the next episode from where the robot
+#: stands (``continue``); ``auto`` = ``service`` when the robot offers one, else ``continue``.
+EPISODE_RESETS = ('auto', 'service', 'hold', 'continue')
 #: Fields whose default is the checkpoint's dynamics (when a checkpoint is given).
 DYNAMICS_FIELDS = ('v_max', 'turn_deg', 'accel', 'dt')
 
@@ -29,7 +33,7 @@ class AgentOptions:
     """What ``agent_node`` runs (the DQN itself is in DQNConfig)."""
 
     mode: str = 'train'
-    """train (lockstep learning) or eval (greedy, from a checkpoint)"""
+    """train (learning; lockstep or real time) or eval (greedy, from a checkpoint)"""
     episodes: int = 150
     """training episodes (eval mode: greedy episodes)"""
     max_episode_steps: int = 500
@@ -79,6 +83,13 @@ class AgentOptions:
     not the discrete-step model the lookahead steps through; plain greedy)"""
     torch_threads: int = 1
     """torch CPU threads (1: small networks gain nothing from more)"""
+    episode_reset: str = 'auto'
+    """real-time mode, after an episode: service (the robot's reset), hold (zero Twist until
+    the agent's resume service is called), continue (from where it stands); auto: service if
+    the robot offers one, else continue"""
+    learn_fraction: float = 0.5
+    """real-time training: share of the control period gradient steps may use after the
+    command went out (0 < f <= 1; what does not fit is done in later periods)"""
 
     @property
     def train(self) -> bool:
@@ -119,8 +130,12 @@ class AgentOptions:
             raise ConfigError(f"parameter 'robots' must be a list of namespaces, got "
                               f"{p['robots']!r}")
         p['robots'] = list(p['robots'])
-        if p['mode'] == 'train' and not p['lockstep']:
-            raise ConfigError("mode 'train' needs lockstep:=true (real-time mode only drives)")
+        if p['episode_reset'] not in EPISODE_RESETS:
+            raise ConfigError(f"parameter 'episode_reset' must be one of "
+                              f"{', '.join(EPISODE_RESETS)}, got {p['episode_reset']!r}")
+        if p['learn_fraction'] > 1.0:
+            raise ConfigError(f"parameter 'learn_fraction' must be in (0, 1], got "
+                              f"{p['learn_fraction']!r}")
         if p['episodes'] < 1 or p['max_episode_steps'] < 1:
             raise ConfigError("parameters 'episodes' and 'max_episode_steps' must be >= 1")
         options = cls(**p)

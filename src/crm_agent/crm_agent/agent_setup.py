@@ -27,8 +27,8 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
 from crm_agent.learner import Learner
 from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
-from crm_agent.lookahead import MapModel, attach_lookahead
-from crm_agent.realtime import LatestOdometry, RealtimeAgent
+from crm_agent.lookahead import UNSEEN, MapModel, attach_lookahead
+from crm_agent.realtime import LatestOdometry, RealtimeAgent, RealtimeLearning
 from crm_agent.return_bounds import describe as describe_bounds, return_bounds
 from crm_agent.run_report import RunReport
 
@@ -94,35 +94,62 @@ def make_learner(options: AgentOptions, config: DQNConfig, description: dict,
                      f'{learner.episodes} episodes (its stored hyperparameters are used)')
 
 
+def reconcile_map_model(stored: MapModel | None, map_walls: np.ndarray | None,
+                        shape: tuple[int, int]
+                        ) -> tuple[MapModel | None, str | None, tuple[str, str] | None]:
+    """The map model of a run: the walls of the map the robot is really on (the ``map``
+    topic's, ``map_walls``) win over a checkpoint's map model (``stored``); the colours the
+    checkpoint learned are kept only in cells whose wall agrees. Returns the model (None: no
+    walls known), where it came from, and what to log (``(level, text)`` or None)."""
+    if stored is not None and stored.walls.shape != shape:
+        stored = None
+    if map_walls is not None and map_walls.shape != shape:
+        map_walls = None
+    if map_walls is None:
+        return stored, None if stored is None else "the checkpoint's map model", None
+    if stored is None:
+        return MapModel(map_walls), "the map topic's walls", None
+    differ = stored.walls != map_walls
+    if not differ.any():
+        return stored, "the checkpoint's map model (its walls are the map topic's)", None
+    symbols = np.where(differ, UNSEEN, stored.symbols)
+    cells = [f'(col {c}, row {r})' for r, c in np.argwhere(differ)[:5]]
+    more = f' and {int(differ.sum()) - 5} more' if differ.sum() > 5 else ''
+    kept = int(((symbols != UNSEEN) & ~differ).sum())
+    return MapModel(map_walls, symbols), "the map topic's walls", (
+        'warning', f"the map topic's walls differ from the checkpoint's map model in "
+        f"{int(differ.sum())} cells: {', '.join(cells)}{more}; using the map topic's walls, "
+        f'keeping the colours learned in {kept} cells where the walls agree')
+
+
 def attach_agent_lookahead(learner: Learner, options: AgentOptions, task: Task, extent: Extent,
                            checkpoint: Checkpoint | None, map_walls: np.ndarray | None
-                           ) -> tuple[MapModel | None, tuple[str, str] | None]:
-    """The map model greedy actions look ahead through -- the checkpoint's, or the walls of
-    the ``map`` topic with the colours still to be learned -- attached to ``learner`` when its
-    configuration and the mode ask for a lookahead. Returns the model and what to log,
-    ``(level, text)`` with level ``info`` or ``warning``."""
-    shape = (extent.height, extent.width)
-    model, source = None, None
-    if checkpoint is not None and checkpoint.map_model is not None and (
-            checkpoint.map_model.walls.shape == shape):
-        model, source = checkpoint.map_model, "the checkpoint's map model"
-    elif map_walls is not None and map_walls.shape == shape:
-        model, source = MapModel(map_walls), "the map topic's walls"
+                           ) -> tuple[MapModel | None, list[tuple[str, str]]]:
+    """The map model greedy actions look ahead through (:func:`reconcile_map_model`: the
+    ``map`` topic's walls win, the checkpoint's colours kept where the walls agree), attached
+    to ``learner`` when its configuration and the mode ask for a lookahead. Returns the model
+    and what to log, ``(level, text)`` with level ``info`` or ``warning``."""
+    model, source, note = reconcile_map_model(
+        checkpoint.map_model if checkpoint is not None else None, map_walls,
+        (extent.height, extent.width))
+    notes = [note] if note else []
     lookahead = learner.config.lookahead
     learner.lookahead = None
     if lookahead <= 0:
-        return model, None
+        return model, notes
     if not options.lockstep and not options.realtime_lookahead:
-        return model, ('info', f'real-time control: greedy actions are plain greedy, not '
-                       f"{lookahead} steps ahead (the robot moves between decisions, which the "
-                       f"lookahead's discrete steps do not model; realtime_lookahead:=true "
-                       f'looks ahead anyway)')
+        return model, notes + [(
+            'info', f'real-time control: greedy actions are plain greedy, not '
+            f"{lookahead} steps ahead (the robot moves between decisions, which the "
+            f"lookahead's discrete steps do not model; realtime_lookahead:=true "
+            f'looks ahead anyway)')]
     if model is None:
-        return None, ('warning', f'lookahead {lookahead} needs the walls (the map topic) or a '
-                      f'checkpoint with a map model; neither is here: greedy actions are plain '
-                      f'greedy')
+        return None, notes + [(
+            'warning', f'lookahead {lookahead} needs the walls (the map topic) or a '
+            f'checkpoint with a map model; neither is here: greedy actions are plain greedy')]
     attach_lookahead(learner, model, task, extent, options.dynamics)
-    return model, ('info', f'greedy actions look {lookahead} steps ahead through {source}')
+    return model, notes + [('info', f'greedy actions look {lookahead} steps ahead through '
+                                    f'{source}')]
 
 
 class AgentRun(NamedTuple):
@@ -147,10 +174,9 @@ def build_agent(options: AgentOptions, config: DQNConfig, description: dict, ext
     if loaded:
         notes.append(('info', loaded))
     task = Task.from_description(description)
-    map_model, note = attach_agent_lookahead(learner, options, task, extent, checkpoint,
-                                             map_walls)
-    if note:
-        notes.append(note)
+    map_model, map_notes = attach_agent_lookahead(learner, options, task, extent, checkpoint,
+                                                  map_walls)
+    notes += map_notes
     try:  # the bounds of the monitor's reward, which may differ from the checkpoint's
         bounds = return_bounds(description, learner.config.gamma)
     except ValueError as error:
@@ -170,11 +196,15 @@ def build_agent(options: AgentOptions, config: DQNConfig, description: dict, ext
                              options.train, options.episodes, options.eval_every,
                              options.eval_episodes, transition_log, map_model, extent,
                              (task.next_state, task.reward))
+    # Real-time training composes each control tick's events through the task's step
+    # function (crm_agent.realtime_learning); greedy real-time driving follows dfa/state.
+    learning = RealtimeLearning(learner, task, decision, options.crm, options.eval_every,
+                                options.eval_episodes) if options.train else None
     realtime = RealtimeAgent(
         options.robot_names,
         lambda features, u: int(learner.act(features[None], np.array([u]), greedy=True)[0]),
         options.episodes, options.max_episode_steps, int(description['initial']),
-        description['accepting'], description['failure'], odometry)
+        description['accepting'], description['failure'], odometry, learning, options.train)
     notes.append(('info', f'task {description.get("formula")!r}: {n_states} DFA states '
                           f'({len(decision)} decision states), map extent {extent.width} x '
                           f'{extent.height}; starting {options.episodes} {options.mode} '

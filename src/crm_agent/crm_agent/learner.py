@@ -155,9 +155,14 @@ class Learner:
 
     def observe(self, experiences: Transitions, env_steps: int) -> list[UpdateInfo]:
         """Store experiences of ``env_steps`` real steps and train when the schedule says so."""
+        self.store(experiences, env_steps)
+        return self.train_due()
+
+    def store(self, experiences: Transitions, env_steps: int) -> None:
+        """Store experiences of ``env_steps`` real steps; no training (real time: the caller
+        runs :meth:`train_due` when the control period leaves time)."""
         self.buffer.add_batch(experiences)
         self.env_steps += int(env_steps)
-        return self.train_due()
 
     def updates_due(self) -> int:
         """Gradient steps the schedule asks for now (deterministic in env_steps)."""
@@ -167,9 +172,12 @@ class Learner:
         rounds = (self.env_steps - config.learning_starts) // config.train_every + 1
         return max(rounds * config.gradient_steps - self.updates, 0)
 
-    def train_due(self) -> list[UpdateInfo]:
-        """The gradient steps the schedule asks for now, at the scheduled learning rate."""
+    def train_due(self, max_updates: int | None = None) -> list[UpdateInfo]:
+        """The gradient steps the schedule asks for now (at most ``max_updates``), at the
+        scheduled learning rate."""
         due = self.updates_due()
+        if max_updates is not None:
+            due = min(due, int(max_updates))
         if due and self.config.learning_rate_decay_steps:
             for group in self.optimizer.param_groups:
                 group['lr'] = learning_rate_at(self.config, self.env_steps)
