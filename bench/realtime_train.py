@@ -1,0 +1,116 @@
+#!/usr/bin/env python3
+"""Train in real time on the example third-party robot, then measure the policy.
+
+    ./ros2run ... (or: bash -c 'source scripts/setup_env.sh && sapi_setup && \
+        python bench/realtime_train.py --map map1_easy --episodes 60')
+
+Starts examples/third_party_robot.py (its own odometry rate, ``--time-scale`` model seconds per
+wall second, no reset service), ``monitor_node mode:=realtime`` and ``agent_node mode:=train
+lockstep:=false`` (``episode_reset`` continue unless given) in a private ROS domain, waits for
+the agent's episode budget or ``--wall-limit``, then evaluates the saved checkpoint greedily
+from the 101 evaluation starts of the evaluation protocol (sapientino_train.evaluation: the
+contract's model, the same dynamics the robot implements) -- the third-party robot has no way
+to be put at a random start. ``--checkpoint`` fine-tunes a headless or lockstep checkpoint.
+Prints one JSON line: the run's summary.json fields that matter, the evaluation's success rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from automaton_monitor.task import Task
+from crm_agent.checkpoint import load_checkpoint
+from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.maps import SEED_TASKS, load_map
+from sapientino_launch.process_group import ProcessGroup, ros_args, tail
+from sapientino_launch.ros_domain import reserve_domain
+from sapientino_train.evaluation import evaluate
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / 'examples' / 'third_party_robot.py'
+MAPS = ROOT / 'src' / 'sapientino_sim' / 'maps'
+
+
+def evaluate_checkpoint(path: Path, map_name: str) -> dict:
+    """Greedy success from the evaluation starts (plain greedy, as in real time)."""
+    loaded = load_checkpoint(path)
+    task = Task.from_description(loaded.dfa_description)
+    loaded.learner.lookahead = None
+    result = evaluate(lambda obs, u: loaded.learner.act(obs, u, greedy=True), load_map(map_name),
+                      task, Dynamics(v_max=loaded.extent.v_max))
+    return {'eval_success_rate': round(result.success_rate, 4),
+            'eval_mean_length': round(result.mean_length, 2)}
+
+
+def run(map_name: str, episodes: int, rate: float, time_scale: float, control_period: float,
+        max_episode_steps: int, wall_limit: float, run_dir: Path, checkpoint: str = '',
+        episode_reset: str = 'continue', seed: int = 0, extra_params: dict | None = None,
+        robot_args: list[str] = ()) -> dict:
+    lease = reserve_domain()
+    task = ','.join(SEED_TASKS[map_name])
+    grid = load_map(map_name)
+    params = {'mode': 'train', 'map_width': grid.cols, 'map_height': grid.rows, 'lockstep': False, 'episodes': episodes, 'seed': seed,
+              'control_period': control_period, 'odom_timeout': max(0.5, 5 * control_period),
+              'max_episode_steps': max_episode_steps, 'episode_reset': episode_reset,
+              'eval_every': 10, 'eval_episodes': 1, 'run_dir': str(run_dir),
+              **({'checkpoint': checkpoint} if checkpoint else {}), **(extra_params or {})}
+    started = time.monotonic()
+    try:
+        with ProcessGroup(env={**os.environ, **lease.env()}, log_dir=run_dir / 'logs') as group:
+            group.start_python('robot', str(EXAMPLE), [
+                '--map-file', str(MAPS / f'{map_name}.txt'), '--rate', str(rate),
+                '--time-scale', str(time_scale), *robot_args])
+            group.start_node('monitor', 'automaton_monitor', 'monitor_node', ros_args(params={
+                'task': task, 'mode': 'realtime'}))
+            agent = group.start_node('agent', 'crm_agent', 'agent_node', [
+                *ros_args(params=params), '-p', 'learning_starts:=200'])
+            while agent.alive() and time.monotonic() - started < wall_limit:
+                time.sleep(0.5)
+            interrupted = agent.alive()
+            group.stop(timeout=30.0)
+            if agent.popen.returncode not in (0, None) and not interrupted:
+                raise RuntimeError(f'agent_node failed:\n{tail(agent.log_path, 40)}')
+    finally:
+        lease.release()
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    out = {'map': map_name, 'episodes': summary['episodes'], 'env_steps': summary['env_steps'],
+           'updates': summary['updates'], 'wall_s': round(time.monotonic() - started, 1),
+           'train_success_rate': summary['success_rate'],
+           'greedy_success_rate_through_robot': summary['greedy_success_rate'],
+           'greedy_episodes_through_robot': summary['greedy_episodes'],
+           'control': summary.get('control'), 'interrupted': interrupted}
+    out.update(evaluate_checkpoint(Path(summary['checkpoint']), map_name))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--map', default='map1_easy')
+    parser.add_argument('--episodes', type=int, default=60)
+    parser.add_argument('--rate', type=float, default=40.0, help="robot's odometry rate, Hz")
+    parser.add_argument('--time-scale', type=float, default=20.0)
+    parser.add_argument('--control-period', type=float, default=0.05,
+                        help='wall seconds (time-scale x period = 1 model second per command)')
+    parser.add_argument('--max-episode-steps', type=int, default=100)
+    parser.add_argument('--wall-limit', type=float, default=600.0, help='seconds')
+    parser.add_argument('--checkpoint', default='', help='fine-tune this checkpoint')
+    parser.add_argument('--episode-reset', default='continue')
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--run-dir', default='')
+    args = parser.parse_args(argv)
+    run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix='realtime_train_'))
+    result = run(args.map, args.episodes, args.rate, args.time_scale, args.control_period,
+                 args.max_episode_steps, args.wall_limit, run_dir, args.checkpoint,
+                 args.episode_reset, args.seed)
+    print(json.dumps(result), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
