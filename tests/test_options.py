@@ -6,7 +6,8 @@ from dataclasses import dataclass, field
 import pytest
 
 from crm_agent.agent_options import AgentOptions, ConfigError, dynamics_defaults
-from crm_agent.options import add_arguments, field_help, from_arguments, parameter_table, parse_bool
+from crm_agent.options import (RunOptions, add_arguments, field_help, from_arguments,
+                               parameter_table, parse_bool)
 from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
 
 
@@ -81,3 +82,16 @@ def test_agent_dynamics_defaults_are_the_contract_or_the_checkpoint():
     assert AgentOptions().dynamics == DEFAULT_DYNAMICS
     assert dynamics_defaults(Dynamics(turn_deg=45.0)) == {
         'v_max': 0.4, 'turn_deg': 45.0, 'accel': 0.1, 'dt': 1.0}
+
+
+def test_the_options_every_run_has_are_defined_once():
+    from sapientino_train.headless_trainer import TrainerOptions
+    from sapientino_train.offline_trainer import OfflineOptions
+
+    shared = field_help(RunOptions)
+    for cls in (AgentOptions, TrainerOptions, OfflineOptions):
+        assert issubclass(cls, RunOptions)
+        assert {name: field_help(cls)[name] for name in shared} == shared
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, TrainerOptions)
+    assert parser.parse_args(['--no-crm', '--seed', '3']).crm is False

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
+from crm_agent.options import RunOptions
 from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
 
 MODES = ('train', 'eval')
@@ -25,19 +26,14 @@ class ConfigError(ValueError):
 
 
 @dataclass
-class AgentOptions:
-    """What ``agent_node`` runs (the DQN itself is in DQNConfig)."""
+class AgentOptions(RunOptions):
+    """What ``agent_node`` runs (the DQN itself is in DQNConfig; seed, crm and
+    max_episode_steps are :class:`crm_agent.options.RunOptions`')."""
 
     mode: str = 'train'
     """train (lockstep learning) or eval (greedy, from a checkpoint)"""
     episodes: int = 150
     """training episodes (eval mode: greedy episodes)"""
-    max_episode_steps: int = 500
-    """time limit of an episode, steps (not a terminal state)"""
-    seed: int = 0
-    """seed of network initialisation, exploration and sampling"""
-    crm: bool = True
-    """counterfactual experiences for every DFA state (false: real one only)"""
     robots: list[str] = field(default_factory=lambda: [''])
     """robot namespaces; [''] = this node's own namespace"""
     run_dir: str = ''

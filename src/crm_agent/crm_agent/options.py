@@ -27,11 +27,24 @@ import ast
 import functools
 import inspect
 import textwrap
-from dataclasses import MISSING, fields, is_dataclass
+from dataclasses import MISSING, dataclass, fields, is_dataclass
 from typing import Any, Iterable
 
 TRUE_WORDS = ('1', 'true', 'yes', 'on')
 FALSE_WORDS = ('0', 'false', 'no', 'off')
+
+
+@dataclass
+class RunOptions:
+    """The options every run has, defined once: ``agent_node``'s parameters, ``train_headless``'s
+    and ``train_offline``'s flags (their option classes derive from this one)."""
+
+    seed: int = 0
+    """seed of the network initialisation, exploration and minibatch sampling"""
+    crm: bool = True
+    """counterfactual experiences for every DFA state (off: only the real transition)"""
+    max_episode_steps: int = 500
+    """time limit of an episode in steps (not a terminal state for the learner)"""
 
 
 @functools.cache

@@ -120,10 +120,11 @@ class RunReport:
                  f'{row["success_rate"]:.0%}  mean len {row["mean_length"]:.1f}  fixed start '
                  f'{fixed}  SPS {steps_per_s:.0f}')
 
-    def finish(self, summary: dict, title: str) -> Path | None:
-        """Write ``summary.json``, close the logs, draw the learning curve; the summary's path."""
+    def finish(self, summary: dict, title: str, curve: bool = True) -> Path | None:
+        """Write ``summary.json``, close the logs, draw the learning curve (``curve``); the
+        summary's path."""
         path = self.log.write_summary(summary)
         self.log.close()
-        if self.run_dir is not None:
+        if self.run_dir is not None and curve:
             plot_learning_curve(self.run_dir, title=title)
         return path

@@ -31,7 +31,7 @@ from automaton_monitor.task import Task
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from crm_agent.crm import crm_from_tables, tables_from_task
 from crm_agent.dqn import DQNConfig
-from crm_agent.options import add_arguments, from_arguments
+from crm_agent.options import RunOptions, add_arguments, from_arguments
 from crm_agent.features import Extent, OBS_DIM, map_state_features
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead
@@ -45,8 +45,9 @@ from sapientino_train.evaluation import EVAL_SEED, EvalResult, evaluate
 
 
 @dataclass
-class TrainerOptions:
-    """What to train on and how the run is organised (the DQN itself is in DQNConfig)."""
+class TrainerOptions(RunOptions):
+    """What to train on and how the run is organised (the DQN itself is in DQNConfig; seed, crm
+    and max_episode_steps are :class:`crm_agent.options.RunOptions`')."""
 
     map: str = 'map2_easy'
     """seed map name or path to a map file"""
@@ -54,10 +55,6 @@ class TrainerOptions:
     """LDLf/LTLf formula or colour list; empty = the map's seed task"""
     episodes: int = 100
     """training episodes, all robots together"""
-    seed: int = 0
-    """seed of the network initialisation, exploration, sampling and training starts"""
-    crm: bool = True
-    """counterfactual experiences for every DFA state (off: only the real transition)"""
     robots: int = 8
     """robots stepped at once"""
     random_start: bool = True
@@ -66,8 +63,6 @@ class TrainerOptions:
     """share of the random-start training episodes that also start moving, at a speed drawn
     uniformly from the speeds the robot can reach (0 = every episode starts at rest, as every
     evaluation does); more of the fast approaches to the colours get tried"""
-    max_episode_steps: int = 500
-    """time limit of an episode in steps (not a terminal state for the learner)"""
     eval_every: int = 10
     """greedy evaluation every this many finished training episodes (0 = only at the end)"""
     eval_starts: int = 100

@@ -50,11 +50,12 @@ from crm_agent.checkpoint import save_checkpoint
 from crm_agent.crm import (CounterfactualTables, concat_transitions, crm_from_tables,
                            decision_states, tables_from_task)
 from crm_agent.dqn import DQNConfig
-from crm_agent.options import add_arguments, from_arguments
+from crm_agent.options import RunOptions, add_arguments, from_arguments
 from crm_agent.features import Extent, OBS_DIM, odometry_features_batch, yaw_from_quaternion
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead, walls_from_occupancy
 from crm_agent.replay_buffer import Transitions
+from crm_agent.run_report import RunReport
 from crm_agent.return_bounds import describe as describe_bounds, return_bounds
 from crm_agent.twist import Action, TwistCommand, action_to_twist
 from sapientino_bag.bag_reader import BagReader
@@ -505,8 +506,10 @@ def build_dataset(recordings: list[RobotRecording], dynamics, use_crm: bool = Tr
 # ---- 4. training ----------------------------------------------------------------------------
 
 @dataclass
-class OfflineOptions:
-    """What to learn from and how (the DQN itself is in DQNConfig)."""
+class OfflineOptions(RunOptions):
+    """What to learn from and how (the DQN itself is in DQNConfig; seed, crm and
+    max_episode_steps -- of the evaluation episodes -- are
+    :class:`crm_agent.options.RunOptions`')."""
 
     bags: list[str] = field(default_factory=list)
     """bag folders or .mcap files recorded by ./run.sh (same task in all)"""
@@ -514,18 +517,12 @@ class OfflineOptions:
     """output folder: checkpoints/last.pt (and best.pt), summary.json"""
     updates: int = 20_000
     """DQN gradient steps on the recorded experiences"""
-    crm: bool = True
-    """counterfactual experiences for every DFA state (off: only the real transition)"""
-    seed: int = 0
-    """seed of the network initialisation and of minibatch sampling"""
     eval_every: int = 0
     """greedy evaluation every this many updates, keeping best.pt (0 = only at the end)"""
     eval_starts: int = 100
     """random starts of each greedy evaluation (plus the fixed start)"""
     eval_seed: int = EVAL_SEED
     """seed of the evaluation starts (the same as every online run's)"""
-    max_episode_steps: int = 500
-    """time limit of an evaluation episode in steps"""
     map: str = ''
     """map for the evaluation (seed name or file); empty = rebuilt from the bag's map topics"""
     evaluate: bool = True
@@ -652,7 +649,8 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
             'actions are plain greedy')
     out = Path(options.out)
     checkpoints = out / 'checkpoints'
-    evaluations: list[dict] = []
+    report = RunReport(out, '', tensorboard=False, quiet=options.quiet)
+    evaluations = report.evaluations
     best: dict | None = None
     best_path: Path | None = None
     metadata = {'source': 'offline_trainer', 'bags': [str(b) for b in options.bags],
@@ -663,9 +661,10 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
         result: EvalResult = evaluate(lambda obs, u: learner.act(obs, u, greedy=True), grid,
                                       task, dynamics, options.eval_starts, options.eval_seed,
                                       options.max_episode_steps)
-        row = {'updates': learner.updates, **result.to_dict(),
+        row = {'episode': learner.episodes, 'env_steps': learner.env_steps,
+               'updates': learner.updates, **result.to_dict(),
                'wall_s': round(time.monotonic() - wall_start, 3)}
-        evaluations.append(row)
+        report.evaluation(row)
         if options.eval_every and (best is None or (row['success_rate'], -row['mean_length'])
                                    > (best['success_rate'], -best['mean_length'])):
             best = row
@@ -697,8 +696,8 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
                'config': config.to_dict(),
                'td_loss': last_info.td_loss if last_info else None,
                **{f.name: getattr(result, f.name) for f in fields(result)}}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / 'summary.json').write_text(json.dumps(summary, indent=2, default=str) + '\n')
+    # One evaluation per --eval-every updates, all at the same episode count: no curve to draw.
+    report.finish(summary, title='', curve=False)
     return result
 
 
