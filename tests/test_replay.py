@@ -1,4 +1,9 @@
-"""Replay as a real process: record -> replay -> record gives the same bytes in the same order."""
+"""Replay as a real process: record -> replay -> record gives the same bytes in the same order.
+
+On a synthetic bag and on a bag recorded by ``./run.sh`` itself (one short launcher run per
+module, see tests/run_sh_bag.py), whole and after ``--start-offset``, ``--duration``,
+``--topics`` and ``--loop``.
+"""
 
 import signal
 import subprocess
@@ -11,9 +16,10 @@ from std_srvs.srv import Trigger
 
 from sapientino_bag.bag_reader import BagReader
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
-from sapientino_bag.playback import PlaybackClock, playback_order
 from sapientino_bag.qos_profile import QosProfile
-from test_recorder_node import wait_recorded
+from run_sh_bag import (assert_same_messages, by_topic, replay_into_recorder,  # noqa: F401
+                        run_sh_bag)
+from test_recorder_node import flushed_messages, wait_recorded
 
 T0 = 1_700_000_000_000_000_000
 LATCHED = QosProfile(history='unknown', depth=0, durability='transient_local')
@@ -33,21 +39,6 @@ def sample_bag(folder, n=25, spacing_ns=20_000_000):
             writer.write('/dfa/step', serialize_message(Float64MultiArray(data=[0.0, i])),
                          t + spacing_ns)
     return [(m.topic, m.data) for m in BagReader(folder).messages()]
-
-
-def test_playback_clock_and_latched_state_first():
-    clock = PlaybackClock(bag_start_ns=T0, wall_start=100.0, rate=2.0)
-    assert clock.wall_time(T0 + 1_000_000_000) == 100.5
-    assert clock.bag_time(101.0) == T0 + 2_000_000_000
-
-    class M:
-        def __init__(self, topic, log_time):
-            self.topic, self.log_time = topic, log_time
-
-    msgs = [M('/map', 0), M('/a', 1), M('/map', 2), M('/a', 3), M('/desc', 5), M('/a', 6)]
-    state, timed = playback_order(msgs, {'/map', '/desc'}, start_ns=3)
-    assert [(m.topic, m.log_time) for m in state] == [('/map', 2), ('/desc', 5)]
-    assert [(m.topic, m.log_time) for m in timed] == [('/a', 3), ('/a', 6)]
 
 
 def replay_and_record(ros_graph, bag, output, name, *replay_args):
@@ -126,3 +117,86 @@ def test_replay_topic_selection_remap_and_bad_input(ros_graph, tmp_path):
         assert result.returncode == 1 and problem in result.stderr
         assert 'Traceback' not in result.stderr
     assert deserialize_message(serialize_message(String(data='x')), String).data == 'x'
+
+
+def expected_window(bag: BagReader, start_ns: int, end_ns: int, topics=None):
+    """What a replay of [start_ns, end_ns] must publish, worked out from the full list: per
+    latched topic its last message at or before the start (else its first one), then every
+    message of the window in order, each once."""
+    everything = [m for m in bag.messages() if topics is None or m.topic in topics]
+    state = []
+    for topic in {m.topic for m in everything} & bag.latched_topics:
+        mine = [m for m in everything if m.topic == topic]
+        before = [m for m in mine if m.log_time <= start_ns]
+        state.append(before[-1] if before else mine[0])
+    window = [m for m in everything if start_ns <= m.log_time <= end_ns and m not in state]
+    return by_topic(sorted(state, key=lambda m: m.log_time) + window)
+
+
+def step_times(bag: BagReader) -> list[int]:
+    return [m.log_time for m in bag.messages(['/dfa/step'])]
+
+
+def test_a_run_sh_bag_replays_every_message(ros_graph, run_sh_bag, tmp_path):
+    bag = BagReader(run_sh_bag)
+    # as in every ./run.sh bag: the latched topics are first heard after the bag's start
+    first = {m.topic: m.log_time for m in reversed(list(bag.messages()))}
+    assert all(first[t] > bag.metadata.starting_time_ns for t in ('/map', '/dfa/description'))
+    expected = by_topic(bag.messages())
+    replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'all',
+                                    ['--rate', '4'], bag.metadata.message_count)
+    assert_same_messages(expected, replayed)
+    assert sum(map(len, expected.values())) == bag.metadata.message_count > 300
+
+
+def test_a_run_sh_bag_window_replays_every_message_of_it(ros_graph, run_sh_bag, tmp_path):
+    bag = BagReader(run_sh_bag)
+    steps = step_times(bag)
+    start = steps[len(steps) // 3]
+    end = steps[2 * len(steps) // 3]
+    offset, duration = (start - bag.metadata.starting_time_ns) / 1e9, (end - start) / 1e9
+    expected = expected_window(bag, start, end)
+    assert 10 < len(expected['/dfa/step']) < len(steps)
+    replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'window',
+                                    ['--start-offset', f'{offset:.9f}',
+                                     '--duration', f'{duration:.9f}'],
+                                    sum(map(len, expected.values())))
+    assert_same_messages(expected, replayed)
+
+
+def test_a_run_sh_bag_replays_selected_topics_from_an_offset(ros_graph, run_sh_bag, tmp_path):
+    bag = BagReader(run_sh_bag)
+    steps = step_times(bag)
+    start = steps[len(steps) // 2]
+    offset = (start - bag.metadata.starting_time_ns) / 1e9
+    topics = ['/odom', '/colour', '/map', '/dfa/description']
+    expected = expected_window(bag, start, bag.metadata.end_time_ns, topics)
+    assert set(expected) == set(topics)
+    replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'topics',
+                                    ['--start-offset', f'{offset:.9f}', '--topics', *topics],
+                                    sum(map(len, expected.values())))
+    assert_same_messages(expected, replayed)
+
+
+def test_a_looped_run_sh_bag_sends_the_latched_state_on_every_pass(ros_graph, run_sh_bag,
+                                                                   tmp_path):
+    bag = BagReader(run_sh_bag)
+    topics = ['/map', '/map_markers', '/odom']
+    one_pass = by_topic(bag.messages(topics))
+    rate = 8.0
+    replayed = replay_into_recorder(
+        ros_graph, run_sh_bag, tmp_path / 'out', 'loop', ['--loop', '--rate', str(rate),
+                                                          '--topics', *topics],
+        stop_when=lambda out: flushed_messages(out) >= 2 * sum(map(len, one_pass.values())))
+    got = by_topic(replayed.messages())
+    for topic, datas in one_pass.items():
+        passes = len(got[topic]) // len(datas)
+        assert passes >= 2 and got[topic][:2 * len(datas)] == datas * 2, topic
+    # the second pass starts with the latched state again, before its first /odom
+    map_times = [m.log_time for m in replayed.messages(['/map'])]
+    odom_times = [m.log_time for m in replayed.messages(['/odom'])]
+    assert odom_times[len(one_pass['/odom']) - 1] < map_times[1] < \
+        odom_times[len(one_pass['/odom'])]
+    # a pass lasts the bag's duration (not only its messages' span), at the rate asked for
+    expected_s = bag.metadata.duration_ns / 1e9 / rate
+    assert 0.8 * expected_s < (map_times[1] - map_times[0]) / 1e9 < 1.2 * expected_s + 0.5

@@ -4,6 +4,13 @@ No ROS client library needed to read bytes; :meth:`BagReader.decoded` imports rc
 ``deserialize_message`` lazily. Messages come in log-time (receive-time) order across files.
 Damage never raises from the constructor: what cannot be read is listed in
 :attr:`BagReader.problems` (one line each, naming the file), and what can be read is read.
+
+Split bags: the latched (transient-local) state lives in the series' first file unless the
+recorder repeated it at the start of every file (``repeat_transient_local``). A later file
+opened alone still starts with the series' latched state: :meth:`BagReader.messages` first
+yields, for each latched topic the file does not hold at its start, the last message of the
+earlier files next to it. Read as a whole, a series yields each repeated copy only once.
+Time ranges (``start_ns``/``end_ns``) are indexed reads: only the chunks that overlap are read.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ from __future__ import annotations
 import heapq
 import importlib
 import re
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator, NamedTuple
@@ -50,6 +58,12 @@ class FileSummary:
     problem: str | None = None
     readable: bool = True
     embedded_metadata: str = ''   # rosbag2's serialized_metadata record, if any
+
+
+def is_latched(info: TopicInformation) -> bool:
+    """A topic whose every recorded publisher offered transient-local durability."""
+    offers = info.offered_qos_profiles
+    return bool(offers) and all(p.latched for p in offers)
 
 
 def _topic(channel, schemas) -> TopicInformation:
@@ -169,6 +183,9 @@ class BagReader:
         else:
             raise BagError(self.path, 'no such bag folder or .mcap file')
         self.summaries = [summarize_file(f) for f in files]
+        # A later file of a split series opened alone: its predecessors hold the latched state.
+        self.earlier = [summarize_file(f) for f in self._earlier_files(files)]
+        self.earlier = [s for s in self.earlier if s.readable]
         for s in self.summaries:
             if s.problem:
                 self.problems.append(f'{s.path}: {s.problem}')
@@ -201,6 +218,15 @@ class BagReader:
             raise BagError(self.folder, 'no .mcap files in this folder')
         return files
 
+    def _earlier_files(self, files: list[Path]) -> list[Path]:
+        if len(files) != 1 or self.path.is_dir():
+            return []
+        match = re.fullmatch(r'(.*)_(\d+)\.mcap', files[0].name)
+        if not match or int(match.group(2)) == 0:
+            return []
+        series = [self.folder / f'{match.group(1)}_{i}.mcap' for i in range(int(match.group(2)))]
+        return [f for f in series if f.exists()]
+
     def _metadata(self) -> BagMetadata:
         """metadata.yaml if present, else rebuilt from the files' summaries."""
         if self.yaml_metadata is not None:
@@ -215,13 +241,74 @@ class BagReader:
     def size(self) -> int:
         return sum(s.size for s in self.summaries)
 
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-        """Every readable message, in log-time order (file order breaks ties)."""
-        wanted = None if topics is None else set(topics)
-        streams = [self._file_messages(s, wanted) for s in self.summaries if s.readable]
-        yield from heapq.merge(*streams, key=lambda m: m.log_time)
+    @property
+    def latched_topics(self) -> set[str]:
+        """Topics recorded from transient-local publishers only (map, task description...)."""
+        return {name for name, info in self.topics.items() if is_latched(info)}
 
-    def _file_messages(self, summary: FileSummary, wanted) -> Iterator[BagMessage]:
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                 end_ns: int | None = None) -> Iterator[BagMessage]:
+        """Every readable message logged in [start_ns, end_ns], in log-time order.
+
+        File order breaks ties. Without ``start_ns``, a later file of a split series opened
+        alone first yields the series' latched state (see the module docstring).
+        """
+        wanted = None if topics is None else set(topics)
+        latched = self.latched_topics
+        if start_ns is None:
+            yield from self._carried_state(wanted)
+        streams = [self._file_messages(s, wanted, start_ns, end_ns)
+                   for s in self.summaries if s.readable]
+        last_latched: dict[str, BagMessage] = {}
+        for message in heapq.merge(*streams, key=lambda m: m.log_time):
+            if message.topic in latched:
+                previous = last_latched.get(message.topic)
+                if previous is not None and previous.file != message.file and \
+                        (previous.publish_time, previous.data) == \
+                        (message.publish_time, message.data):
+                    continue    # the recorder's copy at the start of a split file
+                last_latched[message.topic] = message
+            yield message
+
+    def latched_state(self, topics: Iterable[str], at_ns: int) -> list[BagMessage]:
+        """Per latched topic: its last message logged at or before ``at_ns`` (earlier files of
+        the series included), else its first one after; in log-time order. Indexed reads."""
+        state = []
+        for topic in sorted(set(topics) & self.latched_topics):
+            found = None
+            for summary in reversed(self.earlier + self.summaries):
+                if summary.readable and summary.start_ns <= at_ns:
+                    found = _first(self._file_messages(summary, {topic}, None, at_ns,
+                                                       reverse=True))
+                    if found is not None:
+                        break
+            if found is None:
+                found = _first(self.messages([topic], start_ns=at_ns))
+            if found is not None:
+                state.append(found)
+        return sorted(state, key=lambda m: m.log_time)
+
+    def _carried_state(self, wanted: set[str] | None) -> list[BagMessage]:
+        """The earlier files' latched state a later file opened alone lacks at its start."""
+        if not self.earlier:
+            return []
+        own = self.summaries[0]
+        carried = []
+        for topic in sorted(self.latched_topics):
+            if wanted is not None and topic not in wanted:
+                continue
+            first = _first(self._file_messages(own, {topic}, None, None))
+            if first is not None and first.log_time <= own.start_ns:
+                continue        # repeated at the start of this file by the recorder
+            for summary in reversed(self.earlier):
+                last = _first(self._file_messages(summary, {topic}, None, None, reverse=True))
+                if last is not None:
+                    carried.append(last)
+                    break
+        return sorted(carried, key=lambda m: m.log_time)
+
+    def _file_messages(self, summary: FileSummary, wanted, start_ns: int | None,
+                       end_ns: int | None, reverse: bool = False) -> Iterator[BagMessage]:
         path = summary.path
         if summary.has_summary:
             try:
@@ -229,7 +316,9 @@ class BagReader:
                     reader = SeekingReader(stream, validate_crcs=True)
                     for schema, channel, message in reader.iter_messages(
                             topics=None if wanted is None else list(wanted),
-                            log_time_order=True):
+                            starting_at=start_ns,
+                            ending_before=None if end_ns is None else end_ns + 1,
+                            log_time_order=True, reverse=reverse):
                         yield BagMessage(channel.topic, schema.name if schema else '',
                                          message.data, message.log_time, message.publish_time,
                                          path)
@@ -245,17 +334,21 @@ class BagReader:
                 channel = scan.channels.get(record.channel_id)
                 if channel is None or (wanted is not None and channel.topic not in wanted):
                     continue
+                if (start_ns is not None and record.log_time < start_ns) or \
+                        (end_ns is not None and record.log_time > end_ns):
+                    continue
                 schema = scan.schemas.get(channel.schema_id)
                 found.append(BagMessage(channel.topic, schema.name if schema else '',
                                         record.data, record.log_time, record.publish_time, path))
-        found.sort(key=lambda m: m.log_time)
+        found.sort(key=lambda m: m.log_time, reverse=reverse)
         yield from found
 
-    def decoded(self, topics: Iterable[str] | None = None) -> Iterator[tuple[BagMessage, object]]:
+    def decoded(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                end_ns: int | None = None) -> Iterator[tuple[BagMessage, object]]:
         """(message, ROS message object) pairs; BagError for a type without Python module."""
         from rclpy.serialization import deserialize_message
 
-        for message in self.messages(topics):
+        for message in self.messages(topics, start_ns, end_ns):
             msg_type = message_class(message.type, message.file, message.topic)
             try:
                 yield message, deserialize_message(message.data, msg_type)
@@ -263,6 +356,12 @@ class BagReader:
                 raise BagError(message.file, f'message on {message.topic} at log time '
                                              f'{message.log_time} is not valid CDR for '
                                              f'{message.type} ({exc})') from None
+
+
+def _first(messages: Iterator[BagMessage]) -> BagMessage | None:
+    """The first message of a stream opened for this one look-up, closed (its file too) at once."""
+    with closing(messages):
+        return next(messages, None)
 
 
 _CLASSES: dict[str, type] = {}

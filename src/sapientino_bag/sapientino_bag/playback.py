@@ -1,16 +1,19 @@
 """Playback timing and order: when each recorded message is published again.
 
 No ROS here. Bag time maps to wall time linearly: a message logged at ``t`` is published at
-``wall_start + (t - bag_start) / rate``, where ``bag_start`` is the bag's first log time plus
-``start_offset``. Latched topics' state goes first: for each latched topic its last message
-logged at or before ``bag_start`` (or its first message if there is none) is published before
-anything else, so a late-starting replay still brings the map and the task description.
+``wall_start + (t - window_start) / rate``. Playback is a list of windows of bag time
+(:class:`PlaybackWindow`: the whole bag, ``--start-offset``/``--duration``, or episodes),
+played back to back. Latched topics' state goes first: for each latched topic its last message
+logged at or before the window start (or its first message if there is none) is published
+before anything else (:meth:`sapientino_bag.bag_reader.BagReader.latched_state`), so a
+late-starting replay still brings the map and the task description; :class:`WithoutState`
+then leaves those messages out of the timed stream.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable, Iterator, TypeVar
+from typing import Callable, Generic, Hashable, Iterable, NamedTuple, TypeVar
 
 M = TypeVar('M')
 
@@ -33,48 +36,66 @@ class PlaybackClock:
     def bag_time(self, wall: float) -> int:
         return self.bag_start_ns + int((wall - self.wall_start) * self.rate * 1e9)
 
+    def at(self, bag_time_ns: int, wall: float, rate: float | None = None) -> 'PlaybackClock':
+        """The same playback re-anchored: ``bag_time_ns`` is due at ``wall`` (seek, rate)."""
+        return PlaybackClock(bag_time_ns, wall, self.rate if rate is None else rate)
 
-def playback_order(messages: Iterable[M], latched: set[str], start_ns: int,
-                   topic=lambda m: m.topic, log_time=lambda m: m.log_time
-                   ) -> tuple[list[M], Iterator[M]]:
-    """Split into (latched state to publish first, the timed stream from ``start_ns`` on).
 
-    The timed stream is lazy; only messages before ``start_ns`` and the first latched message
-    per topic are looked at eagerly, so long bags are not loaded into memory.
+class PlaybackWindow(NamedTuple):
+    """A span of bag time to play, both ends included (ns since the epoch)."""
+
+    start_ns: int
+    end_ns: int
+    label: str = ''
+
+    @property
+    def duration_s(self) -> float:
+        return max(0, self.end_ns - self.start_ns) / 1e9
+
+
+def _message_key(message) -> Hashable:
+    return message.topic, message.log_time, message.data
+
+
+class WithoutState(Generic[M]):
+    """The timed stream less the latched messages already published first (each once).
+
+    A plain iterator, not a generator: dropping it part-way never closes ``messages`` (closing
+    a generator that delegates with ``yield from`` closes the bag reader's stream under it).
     """
-    iterator = iter(messages)
-    state: dict[str, M] = {}
-    first_timed: list[M] = []
-    for message in iterator:
-        if log_time(message) >= start_ns:
-            first_timed.append(message)
-            break
-        if topic(message) in latched:
-            state[topic(message)] = message
-    pending_latched = set(latched) - set(state)
 
-    def timed() -> Iterator[M]:
-        for message in _chain(first_timed, iterator):
-            if topic(message) in pending_latched:
-                pending_latched.discard(topic(message))
-                continue        # already published first (see below)
-            yield message
+    def __init__(self, state: Iterable[M], messages: Iterable[M],
+                 key: Callable[[M], Hashable] = _message_key):
+        self._skip = {key(m) for m in state}
+        self._messages = iter(messages)
+        self._key = key
 
-    if pending_latched:
-        # Latched topics first heard after the start: pull their first message forward.
-        buffered: list[M] = []
-        wanted = set(pending_latched)
-        for message in _chain(first_timed, iterator):
-            buffered.append(message)
-            if topic(message) in wanted:
-                state.setdefault(topic(message), message)
-                wanted.discard(topic(message))
-            if not wanted:
-                break
-        first_timed[:] = buffered
-    return list(state.values()), timed()
+    def __iter__(self) -> 'WithoutState[M]':
+        return self
+
+    def __next__(self) -> M:
+        while True:
+            message = next(self._messages)
+            if self._skip:
+                key = self._key(message)
+                if key in self._skip:
+                    self._skip.discard(key)
+                    continue
+            return message
 
 
-def _chain(head: list[M], tail: Iterator[M]) -> Iterator[M]:
-    yield from list(head)
-    yield from tail
+def changed_state(state: Iterable[M], published: dict[str, Hashable],
+                  key: Callable[[M], Hashable] = _message_key,
+                  topic: Callable[[M], str] = lambda m: m.topic) -> list[M]:
+    """The latched messages of ``state`` not already published as the topic's last message.
+
+    Between two windows only what changed goes out again (a new map), not every latched topic;
+    ``published`` (topic -> key) is updated.
+    """
+    fresh = []
+    for message in state:
+        if published.get(topic(message)) != key(message):
+            fresh.append(message)
+            published[topic(message)] = key(message)
+    return fresh
+

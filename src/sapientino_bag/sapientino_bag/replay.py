@@ -2,9 +2,15 @@
 
 Thin adapter over :mod:`sapientino_bag.playback` (timing, order) and
 :mod:`sapientino_bag.bag_reader`. Publishers offer the recorded QoS (latched topics:
-transient-local, depth 1, published first); ``--clock HZ`` publishes ``/clock`` from bag time;
-Ctrl-C stops cleanly. At the end it waits (up to 5 s) until reliable subscribers acknowledged
-every message, so nothing is lost when the process exits.
+transient-local, depth 1, published first on every pass); Ctrl-C stops cleanly. At the end it
+waits (up to 5 s) until reliable subscribers acknowledged every message, so nothing is lost when
+the process exits.
+
+Which clock wins: without ``--clock`` a recorded ``/clock`` (in a ``./run.sh`` bag the
+simulator's sim time, 1 s per step from 0) is played like any other topic, so sim-time nodes
+see the time they saw when recording. With ``--clock HZ`` the player's own ``/clock`` (bag
+time: receive time, seconds since the epoch) wins and the recorded ``/clock`` is not played:
+one publisher, one time base.
 """
 
 from __future__ import annotations
@@ -22,18 +28,28 @@ from std_srvs.srv import Trigger
 
 from sapientino_bag.bag_reader import BagReader, message_class
 from sapientino_bag.errors import BagError
-from sapientino_bag.playback import PlaybackClock, playback_order
+from sapientino_bag.playback import PlaybackClock, PlaybackWindow, WithoutState, changed_state
 from sapientino_bag.qos_profile import adapt_offer_to_recorded
 from sapientino_bag.recorder_node import qos_to_rclpy
 
 QUEUE_DEPTH = 100
+CLOCK_TOPIC = '/clock'
+# Topics every node publishes and nothing in the graph needs to hear from a replay.
+INFRASTRUCTURE = ('/rosout', '/parameter_events')
+# The robot-facing contract: what a replay into a live system must reach first.
+ROBOT_FACING = ('odom', 'colour', 'cmd_vel')
+# A looped pass lasts at least this long (s): a bag whose selected messages all lie at one
+# instant must not spin.
+MIN_PASS_S = 1.0
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='replay', description=__doc__.split('\n')[0])
     parser.add_argument('bag', help='bag folder or .mcap file')
     parser.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
-    parser.add_argument('--loop', action='store_true', help='start again at the end')
+    parser.add_argument('--loop', action='store_true',
+                        help='start again at the end; every pass sends the latched state first '
+                        f'and lasts the bag time it covers (at least {MIN_PASS_S:.0f} s)')
     parser.add_argument('--topics', nargs='+', default=None, metavar='T',
                         help='only these topics (recorded names)')
     parser.add_argument('--start-offset', type=float, default=0.0, metavar='S',
@@ -42,12 +58,18 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help='play only S seconds of bag time from the start offset '
                         "(ros2 bag play's --playback-duration; default: to the end)")
     parser.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0, metavar='HZ',
-                        help='publish /clock from bag time at HZ (default 40 when given)')
+                        help='publish /clock from bag time at HZ (default 40 when given); it '
+                        'wins over a recorded /clock, which is then not played (without '
+                        '--clock a recorded /clock is played as recorded)')
     parser.add_argument('--remap', nargs='+', default=[], metavar='OLD:=NEW',
                         help='publish a recorded topic under another name')
     parser.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
-                        help='before starting, wait until every played topic (and /clock) '
-                        'has N subscribers')
+                        help='before starting, wait until the topics that matter have N '
+                        'subscribers: those of --wait-topics, else the robot-facing ones '
+                        '(odom, colour, cmd_vel) that are played, else every played topic '
+                        'but /rosout and /parameter_events (and /clock with --clock)')
+    parser.add_argument('--wait-topics', nargs='+', default=None, metavar='T',
+                        help='the topics --wait-for-subscribers waits for (recorded names)')
     parser.add_argument('--wait-timeout', type=float, default=30.0, metavar='S',
                         help='give up waiting for subscribers after S seconds (error)')
     parser.add_argument('--start-paused', action='store_true',
@@ -93,31 +115,38 @@ class Player(Node):
         self.bag, self.args = bag, args
         topics = bag.topics
         selected = args.topics if args.topics is not None else list(topics)
-        unknown = [t for t in selected if t not in topics]
+        unknown = [t for t in selected + (args.wait_topics or []) if t not in topics]
         if unknown:
             raise BagError(bag.path, f'no topic {", ".join(unknown)} in this bag')
+        if args.clock > 0 and CLOCK_TOPIC in selected:
+            selected.remove(CLOCK_TOPIC)
+            self.get_logger().warn('--clock: publishing bag time on /clock; the recorded '
+                                   '/clock is not played')
         self.publishers_by_topic = {}
-        self.latched: set[str] = set()
+        self.latched = bag.latched_topics & set(selected)
         for name in selected:
             info = topics[name]
             qos = adapt_offer_to_recorded(info.offered_qos_profiles, QUEUE_DEPTH)
             if qos.latched:
                 qos = replace(qos, depth=1)
-                if info.message_count:
-                    self.latched.add(name)
             msg_type = message_class(info.type, bag.path, name)
             self.publishers_by_topic[name] = self.create_publisher(
                 msg_type, args.remap.get(name, name), qos_to_rclpy(qos))
         self.clock_publisher = None
         if args.clock > 0:
             from rosgraph_msgs.msg import Clock
-            self.clock_publisher = self.create_publisher(Clock, '/clock', 1)
+            self.clock_publisher = self.create_publisher(Clock, CLOCK_TOPIC, 1)
+        self.windows = playback_windows(bag, args)
+        self.rate = args.rate
+        self.clock = PlaybackClock(self.windows[0].start_ns, time.monotonic(), self.rate)
+        self.published_state: dict = {}
+        self.count = 0
         # Pause control, as ros2 bag play's services (std_srvs/Trigger here): bag time stands
         # still while paused and playback continues where it stopped.
         self.services_executor = SingleThreadedExecutor(context=self.context)
         self.services_executor.add_node(self)
         self.paused = args.start_paused
-        self.paused_since = time.monotonic() if self.paused else None
+        self.paused_at_ns: int | None = self.windows[0].start_ns if self.paused else None
         self.create_service(Trigger, '~/pause', lambda req, res: self._set_paused(True, res))
         self.create_service(Trigger, '~/resume', lambda req, res: self._set_paused(False, res))
         self.create_service(Trigger, '~/toggle_paused',
@@ -125,8 +154,12 @@ class Player(Node):
         self.create_service(Trigger, '~/is_paused', self._is_paused)
 
     def _set_paused(self, paused: bool, response):
+        now = time.monotonic()
         if paused and not self.paused:
-            self.paused_since = time.monotonic()
+            self.paused_at_ns = self.clock.bag_time(now)
+        elif not paused and self.paused:
+            self.clock = self.clock.at(self.paused_at_ns, now)
+            self.paused_at_ns = None
         self.paused = paused
         return self._is_paused(None, response)
 
@@ -134,23 +167,21 @@ class Player(Node):
         response.success, response.message = self.paused, 'paused' if self.paused else 'playing'
         return response
 
-    def wait_while_paused(self) -> float:
-        """Serve the services until resumed; returns how long playback stood still (s)."""
-        if not self.paused:
-            return 0.0
-        while self.paused and self.context.ok():
-            self.services_executor.spin_once(timeout_sec=0.05)
-        stood = time.monotonic() - self.paused_since
-        self.paused_since = None
-        return stood
+    def wait_topics(self) -> list[str]:
+        """The topics --wait-for-subscribers waits for (see its help)."""
+        if self.args.wait_topics:
+            return [t for t in self.args.wait_topics if t in self.publishers_by_topic]
+        played = list(self.publishers_by_topic)
+        robot = [t for t in played if t.rsplit('/', 1)[-1] in ROBOT_FACING]
+        return robot or [t for t in played if t not in INFRASTRUCTURE]
 
     def wait_for_subscribers(self) -> None:
         count, deadline = self.args.wait_for_subscribers, time.monotonic() + \
             self.args.wait_timeout
+        publishers = {t: self.publishers_by_topic[t] for t in self.wait_topics()}
+        if self.clock_publisher is not None:
+            publishers[CLOCK_TOPIC] = self.clock_publisher
         while count > 0:
-            publishers = dict(self.publishers_by_topic)
-            if self.clock_publisher is not None:
-                publishers['/clock'] = self.clock_publisher
             missing = [t for t, p in publishers.items() if p.get_subscription_count() < count]
             if not missing:
                 return
@@ -166,65 +197,87 @@ class Player(Node):
         msg.clock.sec, msg.clock.nanosec = divmod(bag_time_ns, 1_000_000_000)
         self.clock_publisher.publish(msg)
 
-    def play_once(self, first: bool) -> int:
-        """Publish the bag once; returns the number of messages published."""
-        meta = self.bag.metadata
-        start_ns = meta.starting_time_ns + int(self.args.start_offset * 1e9)
-        end_ns = meta.end_time_ns if self.args.duration is None else \
-            min(meta.end_time_ns, start_ns + int(self.args.duration * 1e9))
-        state, timed = playback_order(self.bag.messages(self.publishers_by_topic),
-                                      self.latched if first else set(), start_ns)
-        count = 0
-        self.wait_while_paused()
-        for message in state:
-            self.publishers_by_topic[message.topic].publish(message.data)
-            count += 1
-        clock = PlaybackClock(start_ns, time.monotonic(), self.args.rate)
-        progress = Progress(max(0.0, (end_ns - start_ns) / 1e9))
+    def wait_while_paused(self) -> bool:
+        """Serve the services until resumed (False: stop)."""
+        while self.paused and self.context.ok():
+            self.services_executor.spin_once(timeout_sec=0.05)
+        return self.context.ok()
+
+    def wait_until(self, log_time_ns: int) -> bool:
+        """Serve the services and publish /clock until ``log_time_ns`` is due (False: stop)."""
         clock_period = 1.0 / self.args.clock if self.clock_publisher else None
         next_clock = served = time.monotonic()
-        for message in timed:
-            if message.log_time > end_ns:
-                break
-            due = clock.wall_time(message.log_time)
-            while True:
-                if not self.context.ok():
-                    return count
-                now = time.monotonic()
-                if now - served >= 0.05:     # the pause services, also at high rates
-                    self.services_executor.spin_once(timeout_sec=0.0)
-                    served = now
-                if self.paused:
-                    stood = self.wait_while_paused()
-                    clock = replace(clock, wall_start=clock.wall_start + stood)
-                    due, next_clock, now = due + stood, next_clock + stood, time.monotonic()
-                if clock_period is not None and now >= next_clock:
-                    self.publish_clock(clock.bag_time(now))
-                    next_clock += clock_period
-                if now >= due:
-                    break
-                wake = due if clock_period is None else min(due, next_clock)
-                self.services_executor.spin_once(timeout_sec=min(0.05, max(0.0, wake - now)))
+        while True:
+            if not self.context.ok():
+                return False
+            now = time.monotonic()
+            if now - served >= 0.05:     # the services, also at high rates
+                self.services_executor.spin_once(timeout_sec=0.0)
+                served = now = time.monotonic()
+            if self.paused:
+                self.services_executor.spin_once(timeout_sec=0.05)
                 served = time.monotonic()
+                continue
+            if clock_period is not None and now >= next_clock:
+                self.publish_clock(self.clock.bag_time(now))
+                next_clock = now + clock_period
+            due = self.clock.wall_time(log_time_ns)
+            if now >= due:
+                return True
+            wake = due if clock_period is None else min(due, next_clock)
+            self.services_executor.spin_once(timeout_sec=min(0.05, max(0.0, wake - now)))
+            served = time.monotonic()
+
+    def play_window(self, window: PlaybackWindow, last: bool) -> bool:
+        """Latched state (what changed), then the window's messages on time (False: stop)."""
+        state = self.bag.latched_state(self.latched, window.start_ns)
+        if not self.wait_while_paused():
+            return False
+        for message in changed_state(state, self.published_state):
             self.publishers_by_topic[message.topic].publish(message.data)
-            count += 1
-            progress.show((message.log_time - start_ns) / 1e9, count)
-        progress.show(max(0.0, (end_ns - start_ns) / 1e9), count, force=True)
-        return count
+            self.count += 1
+        self.clock = self.clock.at(window.start_ns, time.monotonic())
+        progress = Progress(window.duration_s)
+        timed = WithoutState(state, self.bag.messages(self.publishers_by_topic,
+                                                      window.start_ns, window.end_ns))
+        for message in timed:
+            if not self.wait_until(message.log_time):
+                return False
+            self.publishers_by_topic[message.topic].publish(message.data)
+            self.count += 1
+            progress.show((message.log_time - window.start_ns) / 1e9, self.count)
+        if not last:    # the pass lasts the bag time it covers
+            end = max(window.end_ns, window.start_ns + int(MIN_PASS_S * self.rate * 1e9)) \
+                if self.args.loop else window.end_ns
+            if not self.wait_until(end):
+                return False
+        progress.show(window.duration_s, self.count, force=True)
+        return True
 
     def play(self) -> int:
         self.wait_for_subscribers()
-        total, first = 0, True
         while self.context.ok():
-            total += self.play_once(first)
-            first = False
+            self.published_state = {}       # latched state first on every pass
+            for index, window in enumerate(self.windows):
+                last = index == len(self.windows) - 1 and not self.args.loop
+                if not self.play_window(window, last):
+                    break
             if not self.args.loop:
                 break
         for publisher in self.publishers_by_topic.values():
             publisher.wait_for_all_acked(Duration(seconds=5.0))
         if sys.stderr.isatty():
             sys.stderr.write('\n')
-        return total
+        return self.count
+
+
+def playback_windows(bag: BagReader, args: argparse.Namespace) -> list[PlaybackWindow]:
+    """The spans of bag time to play: ``--start-offset``/``--duration`` of the whole bag."""
+    meta = bag.metadata
+    start_ns = meta.starting_time_ns + int(args.start_offset * 1e9)
+    end_ns = meta.end_time_ns if args.duration is None else \
+        min(meta.end_time_ns, start_ns + int(args.duration * 1e9))
+    return [PlaybackWindow(start_ns, end_ns)]
 
 
 def main(argv: list[str] | None = None) -> None:
