@@ -10,6 +10,8 @@ import subprocess
 import sys
 
 from rclpy.serialization import deserialize_message, serialize_message
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -17,8 +19,8 @@ from std_srvs.srv import Trigger
 from sapientino_bag.bag_reader import BagReader
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
 from sapientino_bag.qos_profile import QosProfile
-from run_sh_bag import (assert_same_messages, by_topic, replay_into_recorder,  # noqa: F401
-                        run_sh_bag)
+from run_sh_bag import (assert_same_messages, by_topic, expected_window,  # noqa: F401
+                        replay_into_recorder, run_sh_bag, step_times)
 from test_recorder_node import flushed_messages, wait_recorded
 
 T0 = 1_700_000_000_000_000_000
@@ -119,24 +121,6 @@ def test_replay_topic_selection_remap_and_bad_input(ros_graph, tmp_path):
     assert deserialize_message(serialize_message(String(data='x')), String).data == 'x'
 
 
-def expected_window(bag: BagReader, start_ns: int, end_ns: int, topics=None):
-    """What a replay of [start_ns, end_ns] must publish, worked out from the full list: per
-    latched topic its last message at or before the start (else its first one), then every
-    message of the window in order, each once."""
-    everything = [m for m in bag.messages() if topics is None or m.topic in topics]
-    state = []
-    for topic in {m.topic for m in everything} & bag.latched_topics:
-        mine = [m for m in everything if m.topic == topic]
-        before = [m for m in mine if m.log_time <= start_ns]
-        state.append(before[-1] if before else mine[0])
-    window = [m for m in everything if start_ns <= m.log_time <= end_ns and m not in state]
-    return by_topic(sorted(state, key=lambda m: m.log_time) + window)
-
-
-def step_times(bag: BagReader) -> list[int]:
-    return [m.log_time for m in bag.messages(['/dfa/step'])]
-
-
 def test_a_run_sh_bag_replays_every_message(ros_graph, run_sh_bag, tmp_path):
     bag = BagReader(run_sh_bag)
     # as in every ./run.sh bag: the latched topics are first heard after the bag's start
@@ -200,3 +184,40 @@ def test_a_looped_run_sh_bag_sends_the_latched_state_on_every_pass(ros_graph, ru
     # a pass lasts the bag's duration (not only its messages' span), at the rate asked for
     expected_s = bag.metadata.duration_ns / 1e9 / rate
     assert 0.8 * expected_s < (map_times[1] - map_times[0]) / 1e9 < 1.2 * expected_s + 0.5
+
+
+def test_clock_and_wait_for_subscribers_on_a_run_sh_bag(ros_graph, run_sh_bag):
+    g, bag = ros_graph, BagReader(run_sh_bag)
+    steps = step_times(bag)
+    offset = (steps[0] - bag.metadata.starting_time_ns) / 1e9
+    window = ['--start-offset', f'{offset:.9f}', '--duration', '0.3']
+    recorded_clock = [deserialize_message(m.data, Clock).clock.sec
+                      for m in bag.messages(['/clock'], steps[0], steps[0] + 300_000_000)]
+    assert recorded_clock and max(recorded_clock) < 1000        # sim time: 1 s per step
+    clock = g.collect(Clock, '/clock', 100)
+    # Only the robot-facing topics (and /clock) are waited for: nothing here subscribes to
+    # dfa/reward, /rosout... of the full bag, and the replay still starts.
+    for topic, msg_type in (('/odom', Odometry), ('/colour', String), ('/cmd_vel', Twist)):
+        g.collect(msg_type, topic, 100)
+    player = g.start_node('replay_clock', 'sapientino_bag', 'replay', [
+        str(run_sh_bag), *window, '--clock', '50', '--wait-for-subscribers', '1',
+        '--wait-timeout', '30'])
+    g.spin_until(lambda: player.popen.poll() is not None, 60, 'the replay with --clock')
+    assert player.popen.returncode == 0
+    finished(g, player)
+    # --clock wins: bag time only, the recorded sim time is not played
+    assert clock and all(c.clock.sec > 1_000_000_000 for c in clock)
+    clock.clear()
+    player = g.start_node('replay_sim_clock', 'sapientino_bag', 'replay', [
+        str(run_sh_bag), *window, '--wait-for-subscribers', '1', '--wait-topics', '/clock'])
+    g.spin_until(lambda: player.popen.poll() is not None, 60, 'the replay without --clock')
+    assert player.popen.returncode == 0
+    finished(g, player)
+    g.spin_until(lambda: len(clock) >= len(recorded_clock), 10, 'the recorded /clock')
+    assert [c.clock.sec for c in clock] == recorded_clock
+
+    result = subprocess.run(
+        [sys.executable, '-c', 'from sapientino_bag.replay import main; main()',
+         str(run_sh_bag), '--wait-for-subscribers', '1', '--wait-topics', '/dfa/reward',
+         '--wait-timeout', '1'], capture_output=True, text=True, timeout=60, env=g.env)
+    assert result.returncode == 1 and 'no 1 subscriber(s) on /dfa/reward' in result.stderr

@@ -46,6 +46,12 @@ class TopicSpec:
     offered_qos_profiles: list[QosProfile] = field(default_factory=list)
     type_description_hash: str = ''
 
+    @property
+    def latched(self) -> bool:
+        """Every publisher offered transient-local durability (the map, the task)."""
+        offers = self.offered_qos_profiles
+        return bool(offers) and all(p.latched for p in offers)
+
 
 class _UnbufferedFile:
     """A write-only file whose every write reaches the OS at once (chunks survive SIGKILL)."""
@@ -114,8 +120,11 @@ class _McapFile:
         self.last_log_time = max(self.last_log_time, log_time)
         self.info.message_count += 1
 
-    def close(self, bag_metadata: BagMetadata) -> FileInformation:
+    def close(self, bag_metadata: BagMetadata,
+              records: dict[str, dict[str, str]] | None = None) -> FileInformation:
         self.writer.add_metadata('rosbag2', {'serialized_metadata': bag_metadata.dump()})
+        for name, record in (records or {}).items():
+            self.writer.add_metadata(name, record)
         self.writer.finish()
         self.stream.close()
         return self.info
@@ -134,12 +143,23 @@ class BagWriter:
     split before a message when its size exceeds ``max_bag_size`` (so files end up at most one
     compressed chunk larger) or when the message is more than ``max_bag_duration`` after the
     file's first message.
+
+    ``repeat_transient_local``: each new split file starts with the last message of every
+    latched (transient-local) topic, like ROS 1's ``rosbag record --repeat-latched`` and
+    rosbag2's ``--repeat-transient-local``: the copies keep their data, publish time and
+    sequence number, and get the log time of the split (the first message of the new file),
+    so a later file alone has the map and the task. :class:`BagReader` yields each copy once
+    when it reads the whole series. The copies count in the file's and topic's message counts.
+    ``file_metadata`` is called when each file is closed: MCAP metadata records
+    (name -> string map) written into that file (the episode index, for example).
     """
 
     def __init__(self, folder: Path | str, *, compression: str = 'zstd',
                  max_bag_size: int = 0, max_bag_duration: float = 0.0,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, chunk_interval: float = 1.0,
                  custom_data: dict[str, str] | None = None,
+                 repeat_transient_local: bool = False,
+                 file_metadata: Callable[[], dict[str, dict[str, str]]] | None = None,
                  clock: Callable[[], float] = time.monotonic):
         self.folder = Path(folder)
         if compression not in COMPRESSIONS:
@@ -163,6 +183,10 @@ class BagWriter:
         self.counts: dict[str, int] = {}
         self.files: list[FileInformation] = []
         self.custom_data = dict(custom_data or {})
+        self.repeat_transient_local = repeat_transient_local
+        self.file_metadata = file_metadata
+        # topic -> (data, publish time, sequence) of its last message, for latched topics
+        self._last_latched: dict[str, tuple[bytes, int, int]] = {}
         self.start_ns: int | None = None
         self.end_ns = 0
         self._file: _McapFile | None = None
@@ -202,10 +226,13 @@ class BagWriter:
             raise BagError(self.folder, f'write to unknown topic {topic!r} (add_topic first)')
         self._maybe_split(log_time_ns)
         size_before = self._file.stream.size
-        self._file.write(topic, bytes(data), int(log_time_ns),
-                         int(log_time_ns if publish_time_ns is None else publish_time_ns),
+        publish_time_ns = int(log_time_ns if publish_time_ns is None else publish_time_ns)
+        self._file.write(topic, bytes(data), int(log_time_ns), publish_time_ns,
                          int(sequence) & 0xFFFFFFFF)
         self.counts[topic] += 1
+        if self.repeat_transient_local and self.topics[topic].latched:
+            self._last_latched[topic] = (bytes(data), publish_time_ns,
+                                         int(sequence) & 0xFFFFFFFF)
         self.start_ns = log_time_ns if self.start_ns is None else min(self.start_ns, log_time_ns)
         self.end_ns = max(self.end_ns, log_time_ns)
         if self._file.stream.size != size_before:
@@ -231,11 +258,14 @@ class BagWriter:
         if too_big or too_long:
             self._close_file()
             self._open_file()
+            for topic, (data, publish_time, sequence) in self._last_latched.items():
+                self._file.write(topic, data, log_time_ns, publish_time, sequence)
+                self.counts[topic] += 1
 
     def _close_file(self) -> None:
         info = self._file.finish_info()
         self.files.append(info)
-        self._file.close(self.metadata())
+        self._file.close(self.metadata(), self.file_metadata() if self.file_metadata else None)
 
     def metadata(self) -> BagMetadata:
         """The bag's metadata so far (every closed file and the open one)."""

@@ -6,7 +6,9 @@ writing in :mod:`sapientino_bag.mcap_writer`.
 
 Parameters: ``output`` (bag folder; default ``bags/rosbag2_<date>-<time>``), ``topics``
 (string list, empty = all), ``exclude`` (regex), ``include_hidden`` (bool), ``max_bag_size``
-(bytes, 0 = no split), ``max_bag_duration`` (s, 0 = no split), ``compression`` (zstd|none),
+(bytes, 0 = no split), ``max_bag_duration`` (s, 0 = no split), ``repeat_transient_local``
+(bool: start every split file with the last message of each latched topic), ``compression``
+(zstd|none),
 ``chunk_interval`` (s; an open chunk is written at least this often, bounding what SIGKILL
 loses), ``discovery_period`` (s), ``batch_period`` (s between takes of the pending messages).
 SIGINT/SIGTERM close the bag (summary and metadata.yaml).
@@ -115,6 +117,7 @@ class RecorderNode(Node):
         self.declare_parameter('include_hidden', False)
         self.declare_parameter('max_bag_size', 0)
         self.declare_parameter('max_bag_duration', 0.0)
+        self.declare_parameter('repeat_transient_local', False)
         self.declare_parameter('compression', 'zstd')
         self.declare_parameter('chunk_interval', 1.0)
         self.declare_parameter('discovery_period', 0.1)
@@ -131,6 +134,8 @@ class RecorderNode(Node):
         self.writer = BagWriter(output, compression=param('compression').value,
                                 max_bag_size=int(param('max_bag_size').value),
                                 max_bag_duration=float(param('max_bag_duration').value),
+                                repeat_transient_local=bool(
+                                    param('repeat_transient_local').value),
                                 chunk_interval=float(param('chunk_interval').value))
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: set[str] = set()
