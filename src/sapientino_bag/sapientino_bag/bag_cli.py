@@ -2,8 +2,9 @@
 
     bag info BAG                      like `ros2 bag info` (also for a folder without metadata.yaml
                                       or a single damaged .mcap: reports what is readable)
-    bag episodes BAG [--png OUT.png]  a table per episode from dfa/step, colour and odom; a PNG
-                                      of the trajectories on the recorded map
+    bag episodes BAG [--png OUT.png]  a table per episode (the index the recorder stored, else
+                                      from dfa/step, colour and odom); a PNG of the
+                                      trajectories on the recorded map
     bag recover BAG                   rebuild a bag a killed recorder left (summary, metadata.yaml)
 
 Errors are one line naming the file and the problem (exit status 1), never a traceback.
@@ -69,11 +70,16 @@ def cmd_info(args) -> int:
 
 
 def cmd_episodes(args) -> int:
+    from sapientino_bag.episode_index import bag_episodes
     from sapientino_bag.episodes import episodes_from_messages, format_table
 
     bag = BagReader(args.bag)
     for problem in bag.problems:
         print(f'bag: warning: {problem}', file=sys.stderr)
+    if not args.png:    # the stored index when there is one (no trajectories needed)
+        episodes, _indexed = bag_episodes(bag)
+        print(format_table(episodes))
+        return 0
     wanted = [t for t in bag.topics if t.rsplit('/', 1)[-1] in ('step', 'colour', 'odom', 'map',
                                                                  'map_markers')]
     grid = markers = None

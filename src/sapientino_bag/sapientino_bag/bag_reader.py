@@ -15,6 +15,7 @@ Time ranges (``start_ns``/``end_ns``) are indexed reads: only the chunks that ov
 
 from __future__ import annotations
 
+import glob
 import heapq
 import importlib
 import re
@@ -26,6 +27,8 @@ from typing import Iterable, Iterator, NamedTuple
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 
+from sapientino_bag import episode_index
+from sapientino_bag.episodes import Episode
 from sapientino_bag.errors import BagError
 from sapientino_bag.mcap_scan import _DAMAGE, McapScan
 from sapientino_bag.metadata import (METADATA_FILE, BagMetadata, FileInformation,
@@ -58,6 +61,7 @@ class FileSummary:
     problem: str | None = None
     readable: bool = True
     embedded_metadata: str = ''   # rosbag2's serialized_metadata record, if any
+    episode_record: dict[str, str] | None = None    # the stored episode index, if any
 
 
 def is_latched(info: TopicInformation) -> bool:
@@ -105,6 +109,8 @@ def summarize_file(path: Path) -> FileSummary:
             for record in reader.iter_metadata():
                 if record.name == 'rosbag2':
                     summary.embedded_metadata = record.metadata.get('serialized_metadata', '')
+                elif record.name == episode_index.RECORD_NAME:
+                    summary.episode_record = dict(record.metadata)
             return summary
     except _DAMAGE:
         pass
@@ -218,14 +224,19 @@ class BagReader:
             raise BagError(self.folder, 'no .mcap files in this folder')
         return files
 
-    def _earlier_files(self, files: list[Path]) -> list[Path]:
+    def _series_files(self, files: list[Path]) -> list[Path]:
+        """A single file ``<name>_<k>.mcap`` opened alone: every file of its split series."""
         if len(files) != 1 or self.path.is_dir():
             return []
         match = re.fullmatch(r'(.*)_(\d+)\.mcap', files[0].name)
-        if not match or int(match.group(2)) == 0:
+        if not match:
             return []
-        series = [self.folder / f'{match.group(1)}_{i}.mcap' for i in range(int(match.group(2)))]
-        return [f for f in series if f.exists()]
+        return sorted(self.folder.glob(f'{glob.escape(match.group(1))}_*.mcap'),
+                      key=_file_index)
+
+    def _earlier_files(self, files: list[Path]) -> list[Path]:
+        series = self._series_files(files)
+        return series[:series.index(files[0])] if files[0] in series else []
 
     def _metadata(self) -> BagMetadata:
         """metadata.yaml if present, else rebuilt from the files' summaries."""
@@ -240,6 +251,25 @@ class BagReader:
     @property
     def size(self) -> int:
         return sum(s.size for s in self.summaries)
+
+    def episode_index(self) -> list[Episode] | None:
+        """The episode table the recorder stored (None if no file has one).
+
+        The last file with a record has the most complete table (each file holds the table as
+        it was when it was closed); one file of a split series read alone lists the episodes
+        of the series' table that overlap it (replaying one plays the part in that file).
+        """
+        series = self._series_files([s.path for s in self.summaries])
+        summaries = [summarize_file(f) for f in series] if series else self.summaries
+        records = [s for s in summaries if s.episode_record is not None]
+        if not records:
+            return None
+        episodes = episode_index.from_record(records[-1].episode_record, records[-1].path)
+        if series:
+            own = self.summaries[0]
+            episodes = [e for e in episodes
+                        if e.first_ns <= own.end_ns and e.last_ns >= own.start_ns]
+        return episodes
 
     @property
     def latched_topics(self) -> set[str]:

@@ -10,6 +10,11 @@ step, and the simulator publishes odometry before the colour).
 
 ``steps`` is the last step index (step 0 is the reset), ``return`` the sum of the rewards of
 steps 1..steps, ``success``/``terminal`` the flags of the last record.
+
+Each episode also has its span of log time, what replaying it plays: from just after the
+previous episode's last ``dfa/step`` record of the same robot (``begin_ns``; 0 for the first
+episode: from the bag's start) to its own last record (``last_ns``). :class:`EpisodeTable`
+builds the table incrementally (the recorder feeds it while recording, to store it in the bag).
 """
 
 from __future__ import annotations
@@ -31,6 +36,13 @@ class Episode:
     final_dfa_state: int = -1
     colours: list[str] = field(default_factory=list)
     trajectory: list[tuple[float, float]] = field(default_factory=list)   # ROS x, y (m)
+    begin_ns: int = 0       # after the previous episode's last record (0: the bag's start)
+    first_ns: int = 0       # log time of the first dfa/step record
+    last_ns: int = 0        # log time of the last dfa/step record
+
+    @property
+    def key(self) -> tuple[str, int]:
+        return self.namespace, self.episode
 
 
 def _split(topic: str) -> tuple[str, str] | None:
@@ -40,36 +52,60 @@ def _split(topic: str) -> tuple[str, str] | None:
     return None
 
 
-def episodes_from_messages(messages: Iterable[tuple[str, int, object]]) -> list[Episode]:
-    """Episodes from ``(topic, log_time_ns, decoded message)`` in log-time order."""
-    episodes: dict[tuple[str, int], Episode] = {}
-    pending_colours: dict[str, list[str]] = {}
-    pending_odom: dict[str, list[tuple[float, float]]] = {}
-    for topic, _log_time, msg in messages:
+class EpisodeTable:
+    """Episodes built message by message; :meth:`add` takes them in log-time order."""
+
+    def __init__(self):
+        self._episodes: dict[tuple[str, int], Episode] = {}
+        self._pending_colours: dict[str, list[str]] = {}
+        self._pending_odom: dict[str, list[tuple[float, float]]] = {}
+        self._last_record_ns: dict[str, int] = {}
+
+    @staticmethod
+    def wants(topic: str) -> bool:
+        return _split(topic) is not None
+
+    def add(self, topic: str, log_time: int, msg) -> None:
         split = _split(topic)
         if split is None:
-            continue
+            return
         namespace, kind = split
         if kind == COLOUR_TOPIC:
-            pending_colours.setdefault(namespace, []).append(str(msg.data))
+            self._pending_colours.setdefault(namespace, []).append(str(msg.data))
         elif kind == ODOM_TOPIC:
             p = msg.pose.pose.position
-            pending_odom.setdefault(namespace, []).append((float(p.x), float(p.y)))
+            self._pending_odom.setdefault(namespace, []).append((float(p.x), float(p.y)))
         else:
             data = list(msg.data)
             if len(data) < 7:
-                continue    # not a dfa/step record of our layout
+                return      # not a dfa/step record of our layout
             number, step = int(data[0]), int(data[1])
-            key = (namespace, number)
-            ep = episodes.setdefault(key, Episode(namespace, number))
+            ep = self._episodes.get((namespace, number))
+            if ep is None:
+                previous = self._last_record_ns.get(namespace)
+                ep = self._episodes[(namespace, number)] = Episode(
+                    namespace, number, begin_ns=0 if previous is None else previous + 1,
+                    first_ns=log_time)
+            self._last_record_ns[namespace] = log_time
+            ep.last_ns = log_time
             ep.steps = max(ep.steps, step)
             if step >= 1:
                 ep.episode_return += float(data[4])
             ep.final_dfa_state = int(data[3])
             ep.terminal, ep.success = bool(data[5]), bool(data[6])
-            ep.colours += [c for c in pending_colours.pop(namespace, []) if c]
-            ep.trajectory += pending_odom.pop(namespace, [])
-    return sorted(episodes.values(), key=lambda e: (e.namespace, e.episode))
+            ep.colours += [c for c in self._pending_colours.pop(namespace, []) if c]
+            ep.trajectory += self._pending_odom.pop(namespace, [])
+
+    def episodes(self) -> list[Episode]:
+        return sorted(self._episodes.values(), key=lambda e: e.key)
+
+
+def episodes_from_messages(messages: Iterable[tuple[str, int, object]]) -> list[Episode]:
+    """Episodes from ``(topic, log_time_ns, decoded message)`` in log-time order."""
+    table = EpisodeTable()
+    for topic, log_time, msg in messages:
+        table.add(topic, log_time, msg)
+    return table.episodes()
 
 
 def format_table(episodes: list[Episode]) -> str:

@@ -13,6 +13,10 @@ Parameters: ``output`` (bag folder; default ``bags/rosbag2_<date>-<time>``), ``t
 loses), ``discovery_period`` (s), ``batch_period`` (s between takes of the pending messages).
 SIGINT/SIGTERM close the bag (summary and metadata.yaml).
 
+The recorder also keeps the ``bag episodes`` table of what it records (``dfa/step`` and
+``colour`` messages decoded as they are written) and stores it in every file it closes
+(:mod:`sapientino_bag.episode_index`), so replaying one episode is an indexed jump.
+
 Messages are not delivered one callback at a time: the executor never waits on the recorder's
 subscriptions (:class:`TakenInBatches`); a timer takes every pending message of every topic each
 ``batch_period`` and writes them in order of reception. Waking the rclpy executor costs several
@@ -34,13 +38,20 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray, String
 
+from sapientino_bag.episode_index import RECORD_NAME, to_record
+from sapientino_bag.episodes import COLOUR_TOPIC, STEP_TOPIC, EpisodeTable
 from sapientino_bag.errors import BagError
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
 from sapientino_bag.qos_profile import QosProfile, adapt_request_to_offers
 from sapientino_bag.topic_selection import TopicSelection, absolute
 
 QUEUE_DEPTH = 100
+# What the episode table needs decoded while recording (odometry is left to `bag episodes`).
+EPISODE_TYPES = {STEP_TOPIC: ('std_msgs/msg/Float64MultiArray', Float64MultiArray),
+                 COLOUR_TOPIC: ('std_msgs/msg/String', String)}
 
 
 class TakenInBatches(CallbackGroup):
@@ -131,12 +142,15 @@ class RecorderNode(Node):
             [absolute(t, self.get_namespace()) for t in topics if t],
             param('exclude').value, param('include_hidden').value)
         output = param('output').value or default_output()
+        self.episodes = EpisodeTable()
+        self.episode_types: dict[str, type] = {}    # recorded topic -> class to decode
         self.writer = BagWriter(output, compression=param('compression').value,
                                 max_bag_size=int(param('max_bag_size').value),
                                 max_bag_duration=float(param('max_bag_duration').value),
                                 repeat_transient_local=bool(
                                     param('repeat_transient_local').value),
-                                chunk_interval=float(param('chunk_interval').value))
+                                chunk_interval=float(param('chunk_interval').value),
+                                file_metadata=self.episode_record)
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: set[str] = set()
         self.matched: dict[str, int] = {}
@@ -149,6 +163,10 @@ class RecorderNode(Node):
         self.batch_timer = self.create_timer(batch_period, self.take_and_write)
         self.get_logger().info(f'recording to {self.writer.folder}')
         self.discover()
+
+    def episode_record(self) -> dict[str, dict[str, str]]:
+        """MCAP metadata for the file being closed: the episode table so far."""
+        return {RECORD_NAME: to_record(self.episodes.episodes())}
 
     def discover(self) -> None:
         """Subscribe to selected topics that have publishers; flush an old open chunk."""
@@ -175,6 +193,10 @@ class RecorderNode(Node):
             self.get_logger().warn(f'not recording {topic}: unknown message type {type_name}')
             self.skipped.add(topic)
             return
+        for suffix, (episode_type, cls) in EPISODE_TYPES.items():
+            if type_name == episode_type and (topic == '/' + suffix
+                                              or topic.endswith('/' + suffix)):
+                self.episode_types[topic] = cls
         offers = [qos_from_rclpy(p.qos_profile) for p in publishers]
         type_hash = str(publishers[0].topic_type_hash)
         self.writer.add_topic(TopicSpec(topic, type_name, offers,
@@ -217,6 +239,12 @@ class RecorderNode(Node):
         self.writer.poll()
 
     def record(self, topic: str, data: bytes, log_time: int, info: dict) -> None:
+        cls = self.episode_types.get(topic)
+        if cls is not None:
+            try:
+                self.episodes.add(topic, log_time, deserialize_message(data, cls))
+            except Exception as exc:  # noqa: BLE001 - a bad message must not stop recording
+                self.get_logger().warn(f'{topic}: not in the episode index ({exc})')
         try:
             self.writer.write(topic, data, log_time, info.get('source_timestamp') or log_time,
                               info.get('publication_sequence_number') or 0)

@@ -4,7 +4,9 @@ No ROS here. Each damaged ``.mcap`` file is rewritten with everything up to its 
 chunk, less chunks whose CRC or compression is corrupt (schemas, channels with their QoS
 metadata, messages), then closed properly (summary,
 indexes, statistics, footer); the original is kept next to it as ``<file>.damaged``. Finally
-``metadata.yaml`` is written from the files. Intact files are left untouched.
+``metadata.yaml`` is written from the files. Intact files are left untouched. The rebuilt
+files also get the episode index (:mod:`sapientino_bag.episode_index`) that the killed
+recorder could not write, from a scan of what is readable (this decodes with rclpy).
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.reader import SeekingReader
 from mcap.writer import CompressionType, IndexType, Writer
 
-from sapientino_bag.bag_reader import mcap_files, metadata_from_summaries, summarize_file
+from sapientino_bag.bag_reader import (BagReader, mcap_files, metadata_from_summaries,
+                                       summarize_file)
+from sapientino_bag.episode_index import RECORD_NAME, scan_episodes, to_record
 from sapientino_bag.errors import BagError
 from sapientino_bag.mcap_scan import _DAMAGE, McapScan
 from sapientino_bag.mcap_writer import DEFAULT_CHUNK_SIZE
@@ -57,8 +61,10 @@ def _register(writer: Writer, record: Schema | Channel, schema_ids: dict[int, in
             dict(record.metadata))
 
 
-def rewrite_file(path: Path) -> RecoveredFile:
-    """Rewrite one damaged .mcap in place (original kept as ``.damaged``)."""
+def rewrite_file(path: Path, records: dict[str, dict[str, str]] | None = None) -> RecoveredFile:
+    """Rewrite one damaged .mcap in place (original kept as ``.damaged``), adding the metadata
+    ``records`` (name -> string map) in place of any of the same name."""
+    records = records or {}
     scan = McapScan(path)
     tmp = path.with_name(path.name + '.recovering')
     schema_ids: dict[int, int] = {}
@@ -79,7 +85,7 @@ def rewrite_file(path: Path) -> RecoveredFile:
             elif isinstance(record, Message) and record.channel_id in channel_ids:
                 writer.add_message(channel_ids[record.channel_id], record.log_time, record.data,
                                    record.publish_time, record.sequence)
-            elif isinstance(record, Metadata):
+            elif isinstance(record, Metadata) and record.name not in records:
                 writer.add_metadata(record.name, dict(record.metadata))
         if scan.header is None:
             tmp.unlink(missing_ok=True)
@@ -88,6 +94,8 @@ def rewrite_file(path: Path) -> RecoveredFile:
             writer.start(profile=scan.header.profile, library=scan.header.library)
             for record in known:
                 _register(writer, record, schema_ids, channel_ids)
+        for name, record in records.items():
+            writer.add_metadata(name, record)
         writer.finish()
     os.replace(path, path.with_name(path.name + '.damaged'))
     os.replace(tmp, path)
@@ -105,10 +113,14 @@ def recover_bag(path: Path | str) -> tuple[BagMetadata, list[RecoveredFile]]:
         raise BagError(path, 'no such bag folder or .mcap file')
     if not files:
         raise BagError(folder, 'no .mcap files to recover')
-    recovered = []
-    for f in files:
-        if not McapScan(f).run().intact:
-            recovered.append(rewrite_file(f))
+    damaged = [f for f in files if not McapScan(f).run().intact]
+    records = {}
+    if damaged:
+        try:
+            records[RECORD_NAME] = to_record(scan_episodes(BagReader(path)))
+        except BagError:
+            pass    # what cannot be decoded has no index; the messages are still rebuilt
+    recovered = [rewrite_file(f, records) for f in damaged]
     metadata = metadata_from_summaries([summarize_file(f) for f in mcap_files(folder)])
     write_metadata(folder, metadata)
     return metadata, recovered

@@ -27,6 +27,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from sapientino_bag.bag_reader import BagReader, message_class
+from sapientino_bag.episode_index import bag_episodes, episode_window, parse_selection, select
 from sapientino_bag.errors import BagError
 from sapientino_bag.playback import PlaybackClock, PlaybackWindow, WithoutState, changed_state
 from sapientino_bag.qos_profile import adapt_offer_to_recorded
@@ -57,6 +58,15 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--duration', type=float, default=None, metavar='S',
                         help='play only S seconds of bag time from the start offset '
                         "(ros2 bag play's --playback-duration; default: to the end)")
+    parser.add_argument('--episode', metavar='K', default=None,
+                        help='play only these episodes of the `bag episodes` table: K, K-L or '
+                        'a comma list (back to back, latched state first); an indexed jump '
+                        'when the bag stores its episode index')
+    parser.add_argument('--successful', action='store_true',
+                        help='play only successful episodes (of --episode, if given)')
+    parser.add_argument('--robot', metavar='NS', default=None,
+                        help='the robot namespace of --episode/--successful (needed when the '
+                        'bag has several)')
     parser.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0, metavar='HZ',
                         help='publish /clock from bag time at HZ (default 40 when given); it '
                         'wins over a recorded /clock, which is then not played (without '
@@ -86,6 +96,16 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         args.remap = dict(r.split(':=', 1) for r in args.remap)
     except ValueError:
         parser.error('--remap takes OLD:=NEW')
+    try:
+        args.episode = None if args.episode is None else parse_selection(args.episode)
+    except ValueError as exc:
+        parser.error(str(exc))
+    by_episode = args.episode is not None or args.successful
+    if by_episode and (args.start_offset or args.duration is not None):
+        parser.error('--episode/--successful choose the time span: no --start-offset or '
+                     '--duration with them')
+    if args.robot is not None and not by_episode:
+        parser.error('--robot goes with --episode or --successful')
     return args
 
 
@@ -230,6 +250,8 @@ class Player(Node):
 
     def play_window(self, window: PlaybackWindow, last: bool) -> bool:
         """Latched state (what changed), then the window's messages on time (False: stop)."""
+        if window.label:
+            self.get_logger().info(f'playing {window.label}')
         state = self.bag.latched_state(self.latched, window.start_ns)
         if not self.wait_while_paused():
             return False
@@ -272,8 +294,12 @@ class Player(Node):
 
 
 def playback_windows(bag: BagReader, args: argparse.Namespace) -> list[PlaybackWindow]:
-    """The spans of bag time to play: ``--start-offset``/``--duration`` of the whole bag."""
+    """The spans of bag time to play: episodes, or ``--start-offset``/``--duration``."""
     meta = bag.metadata
+    if args.episode is not None or args.successful:
+        episodes, _indexed = bag_episodes(bag)
+        chosen = select(episodes, args.episode, args.successful, args.robot, bag.path)
+        return [episode_window(e, meta.starting_time_ns, meta.end_time_ns) for e in chosen]
     start_ns = meta.starting_time_ns + int(args.start_offset * 1e9)
     end_ns = meta.end_time_ns if args.duration is None else \
         min(meta.end_time_ns, start_ns + int(args.duration * 1e9))
