@@ -1,14 +1,15 @@
-"""Replaying only ``/odom`` and ``/colour`` of a recording into a live monitor reproduces its DFA.
+"""Replaying only the robot-facing topics of a recording into a live monitor reproduces its DFA.
 
 A lockstep run is recorded (sim_node, monitor_node and recorder_node as processes; this test is
 the agent: it drives the robot along fixed action lists, one of them the planner's shortest
 blue-then-green path), the recording graph is stopped, and a fresh ``monitor_node`` with the
-same task gets the robot topics back from ``replay BAG --topics /odom /colour``. Episode
-boundaries are made deterministic by replaying one episode at a time (``--start-offset`` /
-``--duration`` = the episode's window in the bag) and calling the monitor's ``dfa/reset`` until
-its episode number is the recorded one before each. Every reproduced ``dfa/step`` record (episode,
+same task gets the robot topics back from ``replay BAG --episode K --topics /odom /colour
+/cmd_vel``. Episode boundaries are made deterministic by replaying one episode at a time (the
+episode index the recorder stored in the bag) and calling the monitor's ``dfa/reset`` until its
+episode number is the recorded one before each. Every reproduced ``dfa/step`` record (episode,
 step, u, u_next, reward, flags and the counterfactual table) must equal the recorded one exactly.
-The committed ``bags/sample`` recording (from ``./run.sh``) gets the same check.
+A bag recorded by ``./run.sh`` in this test session and the committed ``bags/sample`` (recorded
+before the index existed: the table comes from a scan) get the same check.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from std_srvs.srv import Trigger
 
 from crm_agent.twist import Action, action_to_twist
 from sapientino_bag.bag_reader import BagReader
+from sapientino_bag.episode_index import bag_episodes
+from run_sh_bag import run_sh_bag, wait_answered  # noqa: F401
 from sapientino_launch.process_group import ros_args
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +35,8 @@ SAMPLE = ROOT / 'bags' / 'sample'
 STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-ROBOT_TOPICS = ('/odom', '/colour')
+ROBOT_TOPICS = ('/odom', '/colour')      # what the monitor consumes
+REPLAYED = ('/odom', '/colour', '/cmd_vel')     # the robot-facing contract
 TASK = 'blue,green'
 L, F, R, N = Action.LEFT, Action.FORWARD, Action.RIGHT, Action.NOP
 # sapientino_sim.planner.plan(map2_easy, blue,green): blue entered at step 11, green at 31.
@@ -112,7 +116,7 @@ def recorded_episodes(bag: BagReader) -> list[tuple[int, list[list[float]], int,
 
 
 def replay_into_fresh_monitor(ros_graph, bag_path: Path, task: str) -> None:
-    """Replay each episode's /odom and /colour into a new monitor; compare its records."""
+    """Replay each episode's robot-facing topics into a new monitor; compare its records."""
     g = ros_graph
     bag = BagReader(bag_path)
     episodes = recorded_episodes(bag)
@@ -120,33 +124,37 @@ def replay_into_fresh_monitor(ros_graph, bag_path: Path, task: str) -> None:
     # Service clients before their servers start (see RosHarness.call).
     reset = g.node.create_client(Trigger, 'dfa/reset')
     resume = g.node.create_client(Trigger, '/replay/resume')
+    is_paused = g.node.create_client(Trigger, '/replay/is_paused')
     monitor = g.start_node('monitor_replayed', 'automaton_monitor', 'monitor_node',
                            ros_args(params={'task': task, 'mode': 'lockstep'}))
     descriptions = g.collect(String, 'dfa/description', LATCHED_QOS)
     replayed_odom = g.collect(Odometry, 'odom', STEP_QOS)
+    replayed_cmd = g.collect(Twist, 'cmd_vel', STEP_QOS)
+    bag_start = bag.metadata.starting_time_ns
     records = g.collect(Float64MultiArray, 'dfa/step', STEP_QOS)
     g.spin_until(lambda: descriptions, 30, 'the fresh monitor\'s DFA description')
     assert descriptions[0].data == recorded_description.data, 'not the recorded task'
 
-    bag_start = bag.metadata.starting_time_ns
-    times = [(first, last) for _, _, first, last in episodes]
+    indexed = {e.episode: e for e in bag_episodes(bag)[0]}
     episode_number = 0
     for index, (number, rows, first, last) in enumerate(episodes):
         while episode_number < number:
             episode_number = json.loads(g.call(reset, Trigger.Request()).message)['episode']
         assert episode_number == number, f'recorded episode {number} after {episode_number}'
-        # The window reaches half-way to the neighbouring episodes (a reset lies in between).
-        begin = (times[index - 1][1] + first) // 2 if index else first - 1_000_000
-        end = (last + times[index + 1][0]) // 2 if index + 1 < len(times) else last + 1_000_000
-        n_records, n_odom = len(records), len(replayed_odom)
+        # the index's span of the episode holds its robot messages
+        span = indexed[number]
+        assert span.begin_ns <= first and last <= span.last_ns
+        commands = len(list(bag.messages(['/cmd_vel'], max(span.begin_ns, bag_start),
+                                         span.last_ns)))
+        n_records, n_odom, n_cmd = len(records), len(replayed_odom), len(replayed_cmd)
         player = g.start_node(f'replay_{index}', 'sapientino_bag', 'replay', [
-            str(bag_path), '--topics', *ROBOT_TOPICS, '--wait-for-subscribers', '1',
-            '--start-paused', '--start-offset', f'{(begin - bag_start) / 1e9:.9f}',
-            '--duration', f'{(end - begin) / 1e9:.9f}'])
+            str(bag_path), '--topics', *REPLAYED, '--wait-for-subscribers', '1',
+            '--wait-topics', '/colour', '--start-paused', '--episode', str(number)])
         # Both sides of the match before the first message: the player waits until it sees the
         # monitor (--wait-for-subscribers); the monitor says when it sees the player.
         g.spin_until(lambda: colour_matches(monitor) > index, 30,
                      f'the monitor to match replay {index}')
+        wait_answered(g, is_paused)
         assert not g.call(resume, Trigger.Request()).success    # now playing
         g.spin_until(lambda: player.popen.poll() is not None, 40, f'replay of episode {number}')
         assert player.popen.returncode == 0
@@ -154,6 +162,7 @@ def replay_into_fresh_monitor(ros_graph, bag_path: Path, task: str) -> None:
         g.spin_until(lambda: len(records) >= n_records + len(rows), 20,
                      f'{len(rows)} records of episode {number}')
         assert len(replayed_odom) - n_odom == len(rows)
+        g.spin_until(lambda: len(replayed_cmd) - n_cmd == commands, 10, 'the cmd_vel replayed')
         reproduced = [list(r.data) for r in records[n_records:]]
         assert reproduced == rows, f'episode {number}: DFA records differ'
     stop(g, monitor)
@@ -183,6 +192,12 @@ def test_replayed_robot_topics_reproduce_the_recorded_dfa_states(ros_graph):
     episodes = replay_into_fresh_monitor(g, bag_path, TASK)
     assert [(n, len(rows)) for n, rows, _, _ in episodes] == \
         [(i + 1, len(a) + 1) for i, a in enumerate(EPISODES)]
+
+
+def test_a_run_sh_recording_replays_to_the_same_dfa_states(ros_graph, run_sh_bag):
+    assert bag_episodes(BagReader(run_sh_bag))[1], 'the recorder stored no episode index'
+    episodes = replay_into_fresh_monitor(ros_graph, run_sh_bag, TASK)
+    assert [n for n, _, _, _ in episodes] == [1, 2]
 
 
 def test_the_sample_recording_replays_to_the_same_dfa_states(ros_graph):
