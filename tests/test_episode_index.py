@@ -161,7 +161,8 @@ def test_replay_episode_errors_are_one_line(tmp_path):
     for args, problem in (([str(SAMPLE), '--episode', '9'], 'no episode 9'),
                           ([str(SAMPLE), '--episode', 'x'], '--episode takes'),
                           ([str(SAMPLE), '--episode', '1', '--start-offset', '2'],
-                           'no --start-offset')):
+                           'no --start-offset'),
+                          ([str(SAMPLE), '--start-offset', '50'], 'past the end of the bag')):
         result = subprocess.run(
             [sys.executable, '-c', 'from sapientino_bag.replay import main; main()', *args],
             capture_output=True, text=True, timeout=60)

@@ -340,6 +340,8 @@ class BagReader:
     def _file_messages(self, summary: FileSummary, wanted, start_ns: int | None,
                        end_ns: int | None, reverse: bool = False) -> Iterator[BagMessage]:
         path = summary.path
+        if start_ns is not None and end_ns is not None and end_ns < start_ns:
+            return      # an empty range
         if summary.has_summary:
             try:
                 with open(path, 'rb') as stream:

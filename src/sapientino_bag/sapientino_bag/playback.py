@@ -99,3 +99,12 @@ def changed_state(state: Iterable[M], published: dict[str, Hashable],
             published[topic(message)] = key(message)
     return fresh
 
+
+
+def windows_from(windows: list[PlaybackWindow], bag_time_ns: int) -> list[PlaybackWindow]:
+    """What is left to play after a seek to ``bag_time_ns``: the windows that end at or after
+    it, the first one cut to start there (a time before every window: all of them)."""
+    left = [w for w in windows if w.end_ns >= bag_time_ns]
+    if left and left[0].start_ns < bag_time_ns:
+        left[0] = left[0]._replace(start_ns=bag_time_ns)
+    return left

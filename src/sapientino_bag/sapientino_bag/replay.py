@@ -6,6 +6,11 @@ transient-local, depth 1, published first on every pass); Ctrl-C stops cleanly. 
 waits (up to 5 s) until reliable subscribers acknowledged every message, so nothing is lost when
 the process exits.
 
+Control as ``ros2 bag play``'s, standard types only (core: :mod:`sapientino_bag.playback_control`):
+services ``~/pause``, ``~/resume``, ``~/toggle_paused``, ``~/is_paused``, ``~/play_next``
+(std_srvs/Trigger) and parameters ``rate``, ``seek`` (s from the bag's start),
+``seek_episode`` and ``burst`` (N messages at once while paused).
+
 Which clock wins: without ``--clock`` a recorded ``/clock`` (in a ``./run.sh`` bag the
 simulator's sim time, 1 s per step from 0) is played like any other topic, so sim-time nodes
 see the time they saw when recording. With ``--clock HZ`` the player's own ``/clock`` (bag
@@ -21,6 +26,7 @@ import time
 from dataclasses import replace
 
 import rclpy
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -29,7 +35,8 @@ from std_srvs.srv import Trigger
 from sapientino_bag.bag_reader import BagReader, message_class
 from sapientino_bag.episode_index import bag_episodes, episode_window, parse_selection, select
 from sapientino_bag.errors import BagError
-from sapientino_bag.playback import PlaybackClock, PlaybackWindow, WithoutState, changed_state
+from sapientino_bag.playback import PlaybackWindow, WithoutState, changed_state, windows_from
+from sapientino_bag.playback_control import PlaybackControl
 from sapientino_bag.qos_profile import adapt_offer_to_recorded
 from sapientino_bag.recorder_node import qos_to_rclpy
 
@@ -157,35 +164,89 @@ class Player(Node):
             from rosgraph_msgs.msg import Clock
             self.clock_publisher = self.create_publisher(Clock, CLOCK_TOPIC, 1)
         self.windows = playback_windows(bag, args)
-        self.rate = args.rate
-        self.clock = PlaybackClock(self.windows[0].start_ns, time.monotonic(), self.rate)
+        self.control = PlaybackControl(self.windows[0].start_ns, args.rate, args.start_paused,
+                                       time.monotonic())
         self.published_state: dict = {}
         self.count = 0
-        # Pause control, as ros2 bag play's services (std_srvs/Trigger here): bag time stands
-        # still while paused and playback continues where it stopped.
+        self._episodes = None
+        # Control as ros2 bag play's, with standard types only: std_srvs/Trigger services, and
+        # parameters for what takes a number (`ros2 param set /replay rate 2.0`). Bag time
+        # stands still while paused and playback continues where it stopped.
         self.services_executor = SingleThreadedExecutor(context=self.context)
         self.services_executor.add_node(self)
-        self.paused = args.start_paused
-        self.paused_at_ns: int | None = self.windows[0].start_ns if self.paused else None
         self.create_service(Trigger, '~/pause', lambda req, res: self._set_paused(True, res))
         self.create_service(Trigger, '~/resume', lambda req, res: self._set_paused(False, res))
         self.create_service(Trigger, '~/toggle_paused',
-                            lambda req, res: self._set_paused(not self.paused, res))
+                            lambda req, res: self._set_paused(not self.control.paused, res))
         self.create_service(Trigger, '~/is_paused', self._is_paused)
+        self.create_service(Trigger, '~/play_next', self._play_next)
+        for name, default in (('rate', float(args.rate)), ('seek', 0.0), ('seek_episode', 0),
+                              ('burst', 0)):
+            self.declare_parameter(name, default)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
     def _set_paused(self, paused: bool, response):
-        now = time.monotonic()
-        if paused and not self.paused:
-            self.paused_at_ns = self.clock.bag_time(now)
-        elif not paused and self.paused:
-            self.clock = self.clock.at(self.paused_at_ns, now)
-            self.paused_at_ns = None
-        self.paused = paused
+        if paused:
+            self.control.pause(time.monotonic())
+        else:
+            self.control.resume(time.monotonic())
         return self._is_paused(None, response)
 
     def _is_paused(self, _request, response):
-        response.success, response.message = self.paused, 'paused' if self.paused else 'playing'
+        paused = self.control.paused
+        response.success, response.message = paused, 'paused' if paused else 'playing'
         return response
+
+    def _play_next(self, _request, response):
+        response.success = self.control.step(1)
+        response.message = 'next message' if response.success else 'not paused'
+        return response
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        """rate (live speed factor), seek (s from the bag's start), seek_episode (K), burst (N
+        messages at once, while paused); all checked before any is applied."""
+        actions = []
+        meta = self.bag.metadata
+        for p in parameters:
+            if p.name == 'rate':
+                if not p.value > 0:
+                    return SetParametersResult(successful=False,
+                                               reason=f'rate must be > 0, got {p.value}')
+                actions.append(lambda v=p.value: self.control.set_rate(v, time.monotonic()))
+            elif p.name == 'seek':
+                if not 0 <= p.value <= meta.duration_ns / 1e9:
+                    return SetParametersResult(
+                        successful=False, reason=f'seek {p.value} s is not in the bag (0 to '
+                                                 f'{meta.duration_ns / 1e9:.3f} s)')
+                target = meta.starting_time_ns + int(p.value * 1e9)
+                actions.append(lambda t=target: self.control.seek(t))
+            elif p.name == 'seek_episode':
+                try:
+                    target = self._episode_start(int(p.value))
+                except BagError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+                actions.append(lambda t=target: self.control.seek(t))
+            elif p.name == 'burst':
+                if not self.control.paused or p.value < 1:
+                    return SetParametersResult(
+                        successful=False, reason='burst takes N >= 1 messages, while paused')
+                actions.append(lambda n=p.value: self.control.step(n))
+        for action in actions:
+            action()
+        return SetParametersResult(successful=True)
+
+    def _episode_start(self, number: int) -> int:
+        """Where episode ``number`` (of --robot) starts among the windows played."""
+        if self._episodes is None:
+            self._episodes = bag_episodes(self.bag)[0]
+        [episode] = select(self._episodes, [(number, number)], False, self.args.robot,
+                           self.bag.path)
+        meta = self.bag.metadata
+        start = episode_window(episode, meta.starting_time_ns, meta.end_time_ns).start_ns
+        if not any(w.start_ns <= start <= w.end_ns or w.label.endswith(f' episode {number}')
+                   for w in self.windows):
+            raise BagError(self.bag.path, f'episode {number} is not among those played')
+        return start
 
     def wait_topics(self) -> list[str]:
         """The topics --wait-for-subscribers waits for (see its help)."""
@@ -218,71 +279,84 @@ class Player(Node):
         self.clock_publisher.publish(msg)
 
     def wait_while_paused(self) -> bool:
-        """Serve the services until resumed (False: stop)."""
-        while self.paused and self.context.ok():
+        """Serve the services until resumed or a step is asked for (False: stop or seek)."""
+        while self.control.paused and not self.control.steps and self.context.ok() and \
+                not self.control.seek_pending:
             self.services_executor.spin_once(timeout_sec=0.05)
-        return self.context.ok()
+        return self.context.ok() and not self.control.seek_pending
 
-    def wait_until(self, log_time_ns: int) -> bool:
-        """Serve the services and publish /clock until ``log_time_ns`` is due (False: stop)."""
+    def wait_until(self, log_time_ns: int, message: bool = True) -> str:
+        """Serve the services and publish /clock until bag time ``log_time_ns`` is due.
+
+        Returns 'due', 'seek' (a seek was asked for) or 'stop' (shutdown)."""
         clock_period = 1.0 / self.args.clock if self.clock_publisher else None
         next_clock = served = time.monotonic()
         while True:
             if not self.context.ok():
-                return False
+                return 'stop'
+            if self.control.seek_pending:
+                return 'seek'
             now = time.monotonic()
             if now - served >= 0.05:     # the services, also at high rates
                 self.services_executor.spin_once(timeout_sec=0.0)
-                served = now = time.monotonic()
-            if self.paused:
-                self.services_executor.spin_once(timeout_sec=0.05)
                 served = time.monotonic()
                 continue
-            if clock_period is not None and now >= next_clock:
-                self.publish_clock(self.clock.bag_time(now))
+            if clock_period is not None and now >= next_clock and not self.control.paused:
+                self.publish_clock(self.control.bag_time(now))
                 next_clock = now + clock_period
-            due = self.clock.wall_time(log_time_ns)
-            if now >= due:
-                return True
-            wake = due if clock_period is None else min(due, next_clock)
-            self.services_executor.spin_once(timeout_sec=min(0.05, max(0.0, wake - now)))
+            wait = self.control.due(log_time_ns, now, message)
+            if wait == 0.0:
+                return 'due'
+            timeout = 0.05 if wait is None else min(0.05, wait)
+            if clock_period is not None:
+                timeout = min(timeout, max(0.0, next_clock - now))
+            self.services_executor.spin_once(timeout_sec=timeout)
             served = time.monotonic()
 
-    def play_window(self, window: PlaybackWindow, last: bool) -> bool:
-        """Latched state (what changed), then the window's messages on time (False: stop)."""
+    def play_window(self, window: PlaybackWindow, last: bool) -> str:
+        """Latched state (what changed), then the window's messages on time.
+
+        Returns 'done', 'seek' or 'stop' (as :meth:`wait_until`)."""
         if window.label:
             self.get_logger().info(f'playing {window.label}')
         state = self.bag.latched_state(self.latched, window.start_ns)
         if not self.wait_while_paused():
-            return False
+            return 'seek' if self.context.ok() else 'stop'
         for message in changed_state(state, self.published_state):
             self.publishers_by_topic[message.topic].publish(message.data)
             self.count += 1
-        self.clock = self.clock.at(window.start_ns, time.monotonic())
+        self.control.start_window(window.start_ns, time.monotonic())
         progress = Progress(window.duration_s)
         timed = WithoutState(state, self.bag.messages(self.publishers_by_topic,
                                                       window.start_ns, window.end_ns))
         for message in timed:
-            if not self.wait_until(message.log_time):
-                return False
+            outcome = self.wait_until(message.log_time)
+            if outcome != 'due':
+                return outcome
             self.publishers_by_topic[message.topic].publish(message.data)
             self.count += 1
             progress.show((message.log_time - window.start_ns) / 1e9, self.count)
         if not last:    # the pass lasts the bag time it covers
-            end = max(window.end_ns, window.start_ns + int(MIN_PASS_S * self.rate * 1e9)) \
-                if self.args.loop else window.end_ns
-            if not self.wait_until(end):
-                return False
+            end = window.end_ns
+            if self.args.loop:
+                end = max(end, window.start_ns + int(MIN_PASS_S * self.control.rate * 1e9))
+            outcome = self.wait_until(end, message=False)
+            if outcome != 'due':
+                return outcome
         progress.show(window.duration_s, self.count, force=True)
-        return True
+        return 'done'
 
     def play(self) -> int:
         self.wait_for_subscribers()
         while self.context.ok():
             self.published_state = {}       # latched state first on every pass
-            for index, window in enumerate(self.windows):
-                last = index == len(self.windows) - 1 and not self.args.loop
-                if not self.play_window(window, last):
+            windows = list(self.windows)
+            while windows:
+                window = windows.pop(0)
+                outcome = self.play_window(window, last=not windows and not self.args.loop)
+                if outcome == 'seek':
+                    windows = windows_from(self.windows, self.control.take_seek())
+                elif outcome == 'stop':
                     break
             if not self.args.loop:
                 break
@@ -301,6 +375,9 @@ def playback_windows(bag: BagReader, args: argparse.Namespace) -> list[PlaybackW
         chosen = select(episodes, args.episode, args.successful, args.robot, bag.path)
         return [episode_window(e, meta.starting_time_ns, meta.end_time_ns) for e in chosen]
     start_ns = meta.starting_time_ns + int(args.start_offset * 1e9)
+    if start_ns > meta.end_time_ns:
+        raise BagError(bag.path, f'--start-offset {args.start_offset} s is past the end of the '
+                                 f'bag ({meta.duration_ns / 1e9:.3f} s)')
     end_ns = meta.end_time_ns if args.duration is None else \
         min(meta.end_time_ns, start_ns + int(args.duration * 1e9))
     return [PlaybackWindow(start_ns, end_ns)]
