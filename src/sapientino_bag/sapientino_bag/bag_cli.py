@@ -2,9 +2,10 @@
 
     bag info BAG                      like `ros2 bag info` (also for a folder without metadata.yaml
                                       or a single damaged .mcap: reports what is readable)
-    bag episodes BAG [--png OUT.png]  a table per episode (the index the recorder stored, else
+    bag episodes BAG [--png OUT.png [--episodes K-L]]
+                                      a table per episode (the index the recorder stored, else
                                       from dfa/step, colour and odom); a PNG of the
-                                      trajectories on the recorded map
+                                      trajectories on the recorded map, coloured by episode
     bag recover BAG                   rebuild a bag a killed recorder left (summary, metadata.yaml)
 
 Errors are one line naming the file and the problem (exit status 1), never a traceback.
@@ -94,12 +95,17 @@ def cmd_episodes(args) -> int:
             stream.append((message.topic, message.log_time, msg))
     episodes = episodes_from_messages(stream)
     print(format_table(episodes))
-    if args.png:
-        from sapientino_bag.trajectory_plot import draw_trajectories
+    from sapientino_bag.trajectory_plot import draw_trajectories, episodes_to_draw
 
-        out = draw_trajectories(Path(args.png), episodes, grid, markers,
-                                title=f'{bag.path.name}: {len(episodes)} episodes')
-        print(f'wrote {out}')
+    drawn = episodes_to_draw(episodes, args.episodes) if episodes else []
+    if args.episodes is not None and not drawn:
+        raise BagError(bag.path, f'--episodes: none of those episodes is in the bag '
+                                 f'({len(episodes)} episodes)')
+    out = draw_trajectories(Path(args.png), drawn, grid, markers,
+                            title=f'{bag.path.name}: {len(drawn)} of {len(episodes)} episodes')
+    names = ', '.join(f'{e.episode}' + ('' if e.namespace == '/' else f' ({e.namespace})')
+                      for e in drawn)
+    print(f'wrote {out}: episodes {names or "none"}')
     return 0
 
 
@@ -125,12 +131,25 @@ def main(argv: list[str] | None = None) -> None:
     p.set_defaults(run=cmd_info)
     p = sub.add_parser('episodes', help='per-episode table (and PNG) from a recorded run')
     p.add_argument('bag')
-    p.add_argument('--png', help='write the trajectories on the map to this PNG')
+    p.add_argument('--png', help='write the trajectories on the map to this PNG, coloured by '
+                   'episode (colour bar)')
+    p.add_argument('--episodes', metavar='K', default=None,
+                   help='the episodes the PNG draws: K, K-L or a comma list (default: the '
+                   'last ten and the first success)')
     p.set_defaults(run=cmd_episodes)
     p = sub.add_parser('recover', help='rebuild summary and metadata.yaml after a crash')
     p.add_argument('bag')
     p.set_defaults(run=cmd_recover)
     args = parser.parse_args(argv)
+    if getattr(args, 'episodes', None) is not None:
+        from sapientino_bag.episode_index import parse_selection
+
+        if not args.png:
+            parser.error('--episodes chooses what --png draws: give --png too')
+        try:
+            args.episodes = parse_selection(args.episodes)
+        except ValueError as exc:
+            parser.error(str(exc).replace('--episode ', '--episodes '))
     try:
         code = args.run(args)
     except BagError as exc:
