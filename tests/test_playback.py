@@ -96,3 +96,25 @@ def test_changed_state_sends_only_what_changed_between_windows(tmp_path):
     assert changed_state(bag.latched_state(bag.latched_topics, T0 + 800 * MS), published) == []
     [new_map] = changed_state(bag.latched_state(bag.latched_topics, T0 + 1800 * MS), published)
     assert new_map.log_time == T0 + 1500 * MS + 1
+
+
+def test_the_damaged_file_path_reads_ranges_and_latched_state(tmp_path):
+    """A file a killed recorder left (no summary): the scan path, also a real generator."""
+    writer = BagWriter(tmp_path / 'bag', chunk_size=2048, chunk_interval=0.0)
+    writer.add_topic(TopicSpec('/chatter', 'std_msgs/msg/String', [VOLATILE]))
+    writer.add_topic(TopicSpec('/map', 'std_msgs/msg/String', [LATCHED]))
+    for i in range(300):
+        writer.write('/chatter', serialize_message(String(data=f'm{i}')), T0 + i * MS)
+        if i == 50:
+            writer.write('/map', serialize_message(String(data='map')), T0 + i * MS + 1)
+        writer.poll()
+    bag = BagReader(tmp_path / 'bag')       # never closed: read by scanning its chunks
+    assert not bag.summaries[0].has_summary
+    readable = list(bag.messages())
+    assert 250 < len(readable) <= 301
+    state, timed = play(bag, T0 + 100 * MS, T0 + 120 * MS)
+    assert [(m.topic, m.log_time) for m in state] == [('/map', T0 + 50 * MS + 1)]
+    assert [m.log_time for m in timed] == [T0 + i * MS for i in range(100, 121)]
+    state, timed = play(bag, T0, T0 + 60 * MS)         # the map pulled forward, sent once
+    assert [m.topic for m in state] == ['/map'] and len(timed) == 61
+    assert list(bag.messages(None, T0 + 5 * MS, T0 + 4 * MS)) == []

@@ -1,4 +1,4 @@
-"""`bag episodes --png`: trajectories coloured by episode with a colour bar, only those asked for."""
+"""`bag episodes --png`: trajectories coloured by episode (colour bar), only those asked for."""
 
 import subprocess
 import sys

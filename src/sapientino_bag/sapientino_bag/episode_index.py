@@ -14,7 +14,7 @@ import json
 import re
 from typing import Iterable
 
-from sapientino_bag.episodes import Episode, EpisodeTable
+from sapientino_bag.episodes import ODOM_TOPIC, Episode, EpisodeTable
 from sapientino_bag.errors import BagError
 from sapientino_bag.playback import PlaybackWindow
 
@@ -41,18 +41,21 @@ def from_record(record: dict[str, str], where: str = '') -> list[Episode]:
         raise BagError(where, f'unreadable {RECORD_NAME} record ({exc})') from None
 
 
-def scan_episodes(bag) -> list[Episode]:
-    """The table from the recorded messages (dfa/step, colour, odom): a full read."""
+def scan_episodes(bag, trajectories: bool = True) -> list[Episode]:
+    """The table from the recorded messages (dfa/step, colour, and odom for the trajectories):
+    a full read."""
     table = EpisodeTable()
-    for message, msg in bag.decoded([t for t in bag.topics if table.wants(t)]):
+    topics = [t for t in bag.topics if table.wants(t)
+              and (trajectories or not t.endswith(ODOM_TOPIC))]
+    for message, msg in bag.decoded(topics):
         table.add(message.topic, message.log_time, msg)
     return table.episodes()
 
 
 def bag_episodes(bag) -> tuple[list[Episode], bool]:
-    """(the bag's episodes, whether they came from the stored index)."""
+    """(the bag's episodes without trajectories, whether they came from the stored index)."""
     stored = bag.episode_index()
-    return (stored, True) if stored is not None else (scan_episodes(bag), False)
+    return (stored, True) if stored is not None else (scan_episodes(bag, False), False)
 
 
 def parse_selection(text: str) -> list[tuple[int, int]]:

@@ -117,7 +117,7 @@ def recover_bag(path: Path | str) -> tuple[BagMetadata, list[RecoveredFile]]:
     records = {}
     if damaged:
         try:
-            records[RECORD_NAME] = to_record(scan_episodes(BagReader(path)))
+            records[RECORD_NAME] = to_record(scan_episodes(BagReader(path), False))
         except BagError:
             pass    # what cannot be decoded has no index; the messages are still rebuilt
     recovered = [rewrite_file(f, records) for f in damaged]
