@@ -52,7 +52,12 @@ MIN_PASS_S = 1.0
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog='replay', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(
+        prog='replay', description=__doc__.split('\n')[0],
+        epilog='control while playing: services ~/pause, ~/resume, ~/toggle_paused, '
+        '~/is_paused, ~/play_next (std_srvs/Trigger); parameters rate, seek (s from the '
+        "bag's start), seek_episode and burst (N messages, while paused), e.g. "
+        '`ros2 param set /replay rate 2.0`')
     parser.add_argument('bag', help='bag folder or .mcap file')
     parser.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
     parser.add_argument('--loop', action='store_true',
