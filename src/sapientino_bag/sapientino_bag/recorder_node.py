@@ -6,10 +6,16 @@ writing in :mod:`sapientino_bag.mcap_writer`.
 
 Parameters: ``output`` (bag folder; default ``bags/rosbag2_<date>-<time>``), ``topics``
 (string list, empty = all), ``exclude`` (regex), ``include_hidden`` (bool), ``max_bag_size``
-(bytes, 0 = no split), ``max_bag_duration`` (s, 0 = no split), ``compression`` (zstd|none),
+(bytes, 0 = no split), ``max_bag_duration`` (s, 0 = no split), ``repeat_transient_local``
+(bool: start every split file with the last message of each latched topic), ``compression``
+(zstd|none),
 ``chunk_interval`` (s; an open chunk is written at least this often, bounding what SIGKILL
 loses), ``discovery_period`` (s), ``batch_period`` (s between takes of the pending messages).
 SIGINT/SIGTERM close the bag (summary and metadata.yaml).
+
+The recorder also keeps the ``bag episodes`` table of what it records (``dfa/step`` and
+``colour`` messages decoded as they are written) and stores it in every file it closes
+(:mod:`sapientino_bag.episode_index`), so replaying one episode is an indexed jump.
 
 Messages are not delivered one callback at a time: the executor never waits on the recorder's
 subscriptions (:class:`TakenInBatches`); a timer takes every pending message of every topic each
@@ -30,7 +36,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray, String
 
+from sapientino_bag.episode_index import RECORD_NAME, to_record
+from sapientino_bag.episodes import COLOUR_TOPIC, STEP_TOPIC, EpisodeTable
 from sapientino_bag.errors import BagError
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
 from sapientino_bag.qos_profile import QosProfile, adapt_request_to_offers
@@ -38,6 +48,9 @@ from sapientino_bag.topic_selection import TopicSelection, absolute
 from sapientino_contract.node_main import run_node
 
 QUEUE_DEPTH = 100
+# What the episode table needs decoded while recording (odometry is left to `bag episodes`).
+EPISODE_TYPES = {STEP_TOPIC: ('std_msgs/msg/Float64MultiArray', Float64MultiArray),
+                 COLOUR_TOPIC: ('std_msgs/msg/String', String)}
 
 
 class TakenInBatches(CallbackGroup):
@@ -114,6 +127,7 @@ class RecorderNode(Node):
         self.declare_parameter('include_hidden', False)
         self.declare_parameter('max_bag_size', 0)
         self.declare_parameter('max_bag_duration', 0.0)
+        self.declare_parameter('repeat_transient_local', False)
         self.declare_parameter('compression', 'zstd')
         self.declare_parameter('chunk_interval', 1.0)
         self.declare_parameter('discovery_period', 0.1)
@@ -127,10 +141,15 @@ class RecorderNode(Node):
             [absolute(t, self.get_namespace()) for t in topics if t],
             param('exclude').value, param('include_hidden').value)
         output = param('output').value or default_output()
+        self.episodes = EpisodeTable()
+        self.episode_types: dict[str, type] = {}    # recorded topic -> class to decode
         self.writer = BagWriter(output, compression=param('compression').value,
                                 max_bag_size=int(param('max_bag_size').value),
                                 max_bag_duration=float(param('max_bag_duration').value),
-                                chunk_interval=float(param('chunk_interval').value))
+                                repeat_transient_local=bool(
+                                    param('repeat_transient_local').value),
+                                chunk_interval=float(param('chunk_interval').value),
+                                file_metadata=self.episode_record)
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: set[str] = set()
         self.matched: dict[str, int] = {}
@@ -143,6 +162,10 @@ class RecorderNode(Node):
         self.batch_timer = self.create_timer(batch_period, self.take_and_write)
         self.get_logger().info(f'recording to {self.writer.folder}')
         self.discover()
+
+    def episode_record(self) -> dict[str, dict[str, str]]:
+        """MCAP metadata for the file being closed: the episode table so far."""
+        return {RECORD_NAME: to_record(self.episodes.episodes())}
 
     def discover(self) -> None:
         """Subscribe to selected topics that have publishers; flush an old open chunk."""
@@ -169,6 +192,10 @@ class RecorderNode(Node):
             self.get_logger().warn(f'not recording {topic}: unknown message type {type_name}')
             self.skipped.add(topic)
             return
+        for suffix, (episode_type, cls) in EPISODE_TYPES.items():
+            if type_name == episode_type and (topic == '/' + suffix
+                                              or topic.endswith('/' + suffix)):
+                self.episode_types[topic] = cls
         offers = [qos_from_rclpy(p.qos_profile) for p in publishers]
         type_hash = str(publishers[0].topic_type_hash)
         self.writer.add_topic(TopicSpec(topic, type_name, offers,
@@ -211,6 +238,12 @@ class RecorderNode(Node):
         self.writer.poll()
 
     def record(self, topic: str, data: bytes, log_time: int, info: dict) -> None:
+        cls = self.episode_types.get(topic)
+        if cls is not None:
+            try:
+                self.episodes.add(topic, log_time, deserialize_message(data, cls))
+            except Exception as exc:  # noqa: BLE001 - a bad message must not stop recording
+                self.get_logger().warn(f'{topic}: not in the episode index ({exc})')
         try:
             self.writer.write(topic, data, log_time, info.get('source_timestamp') or log_time,
                               info.get('publication_sequence_number') or 0)
