@@ -1,19 +1,27 @@
-"""Replay as a real process: record -> replay -> record gives the same bytes in the same order."""
+"""Replay as a real process: record -> replay -> record gives the same bytes in the same order.
+
+On a synthetic bag and on a bag recorded by ``./run.sh`` itself (one short launcher run per
+module, see tests/run_sh_bag.py), whole and after ``--start-offset``, ``--duration``,
+``--topics`` and ``--loop``.
+"""
 
 import signal
 import subprocess
 import sys
 
 from rclpy.serialization import deserialize_message, serialize_message
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from sapientino_bag.bag_reader import BagReader
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
-from sapientino_bag.playback import PlaybackClock, playback_order
 from sapientino_bag.qos_profile import QosProfile
-from test_recorder_node import wait_recorded
+from run_sh_bag import (assert_same_messages, by_topic, expected_window,  # noqa: F401
+                        replay_into_recorder, run_sh_bag, step_times)
+from test_recorder_node import flushed_messages, wait_recorded
 
 T0 = 1_700_000_000_000_000_000
 LATCHED = QosProfile(history='unknown', depth=0, durability='transient_local')
@@ -33,21 +41,6 @@ def sample_bag(folder, n=25, spacing_ns=20_000_000):
             writer.write('/dfa/step', serialize_message(Float64MultiArray(data=[0.0, i])),
                          t + spacing_ns)
     return [(m.topic, m.data) for m in BagReader(folder).messages()]
-
-
-def test_playback_clock_and_latched_state_first():
-    clock = PlaybackClock(bag_start_ns=T0, wall_start=100.0, rate=2.0)
-    assert clock.wall_time(T0 + 1_000_000_000) == 100.5
-    assert clock.bag_time(101.0) == T0 + 2_000_000_000
-
-    class M:
-        def __init__(self, topic, log_time):
-            self.topic, self.log_time = topic, log_time
-
-    msgs = [M('/map', 0), M('/a', 1), M('/map', 2), M('/a', 3), M('/desc', 5), M('/a', 6)]
-    state, timed = playback_order(msgs, {'/map', '/desc'}, start_ns=3)
-    assert [(m.topic, m.log_time) for m in state] == [('/map', 2), ('/desc', 5)]
-    assert [(m.topic, m.log_time) for m in timed] == [('/a', 3), ('/a', 6)]
 
 
 def replay_and_record(ros_graph, bag, output, name, *replay_args):
@@ -126,3 +119,105 @@ def test_replay_topic_selection_remap_and_bad_input(ros_graph, tmp_path):
         assert result.returncode == 1 and problem in result.stderr
         assert 'Traceback' not in result.stderr
     assert deserialize_message(serialize_message(String(data='x')), String).data == 'x'
+
+
+def test_a_run_sh_bag_replays_every_message(ros_graph, run_sh_bag, tmp_path):
+    bag = BagReader(run_sh_bag)
+    # as in every ./run.sh bag: the latched topics are first heard after the bag's start
+    first = {m.topic: m.log_time for m in reversed(list(bag.messages()))}
+    assert all(first[t] > bag.metadata.starting_time_ns for t in ('/map', '/dfa/description'))
+    expected = by_topic(bag.messages())
+    replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'all',
+                                    ['--rate', '4'], bag.metadata.message_count)
+    assert_same_messages(expected, replayed)
+    assert sum(map(len, expected.values())) == bag.metadata.message_count > 300
+
+
+def test_a_run_sh_bag_window_replays_every_message_of_it(ros_graph, run_sh_bag, tmp_path):
+    bag = BagReader(run_sh_bag)
+    steps = step_times(bag)
+    start = steps[len(steps) // 3]
+    end = steps[2 * len(steps) // 3]
+    offset, duration = (start - bag.metadata.starting_time_ns) / 1e9, (end - start) / 1e9
+    expected = expected_window(bag, start, end)
+    assert 10 < len(expected['/dfa/step']) < len(steps)
+    replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'window',
+                                    ['--start-offset', f'{offset:.9f}',
+                                     '--duration', f'{duration:.9f}'],
+                                    sum(map(len, expected.values())))
+    assert_same_messages(expected, replayed)
+
+
+def test_a_run_sh_bag_replays_selected_topics_from_an_offset(ros_graph, run_sh_bag, tmp_path):
+    bag = BagReader(run_sh_bag)
+    steps = step_times(bag)
+    start = steps[len(steps) // 2]
+    offset = (start - bag.metadata.starting_time_ns) / 1e9
+    topics = ['/odom', '/colour', '/map', '/dfa/description']
+    expected = expected_window(bag, start, bag.metadata.end_time_ns, topics)
+    assert set(expected) == set(topics)
+    replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'topics',
+                                    ['--start-offset', f'{offset:.9f}', '--topics', *topics],
+                                    sum(map(len, expected.values())))
+    assert_same_messages(expected, replayed)
+
+
+def test_a_looped_run_sh_bag_sends_the_latched_state_on_every_pass(ros_graph, run_sh_bag,
+                                                                   tmp_path):
+    bag = BagReader(run_sh_bag)
+    topics = ['/map', '/map_markers', '/odom']
+    one_pass = by_topic(bag.messages(topics))
+    rate = 8.0
+    replayed = replay_into_recorder(
+        ros_graph, run_sh_bag, tmp_path / 'out', 'loop', ['--loop', '--rate', str(rate),
+                                                          '--topics', *topics],
+        stop_when=lambda out: flushed_messages(out) >= 2 * sum(map(len, one_pass.values())))
+    got = by_topic(replayed.messages())
+    for topic, datas in one_pass.items():
+        passes = len(got[topic]) // len(datas)
+        assert passes >= 2 and got[topic][:2 * len(datas)] == datas * 2, topic
+    # the second pass starts with the latched state again, before its first /odom
+    map_times = [m.log_time for m in replayed.messages(['/map'])]
+    odom_times = [m.log_time for m in replayed.messages(['/odom'])]
+    assert odom_times[len(one_pass['/odom']) - 1] < map_times[1] < \
+        odom_times[len(one_pass['/odom'])]
+    # a pass lasts the bag's duration (not only its messages' span), at the rate asked for
+    expected_s = bag.metadata.duration_ns / 1e9 / rate
+    assert 0.8 * expected_s < (map_times[1] - map_times[0]) / 1e9 < 1.2 * expected_s + 0.5
+
+
+def test_clock_and_wait_for_subscribers_on_a_run_sh_bag(ros_graph, run_sh_bag):
+    g, bag = ros_graph, BagReader(run_sh_bag)
+    steps = step_times(bag)
+    offset = (steps[0] - bag.metadata.starting_time_ns) / 1e9
+    window = ['--start-offset', f'{offset:.9f}', '--duration', '0.3']
+    recorded_clock = [deserialize_message(m.data, Clock).clock.sec
+                      for m in bag.messages(['/clock'], steps[0], steps[0] + 300_000_000)]
+    assert recorded_clock and max(recorded_clock) < 1000        # sim time: 1 s per step
+    clock = g.collect(Clock, '/clock', 100)
+    # Only the robot-facing topics (and /clock) are waited for: nothing here subscribes to
+    # dfa/reward, /rosout... of the full bag, and the replay still starts.
+    for topic, msg_type in (('/odom', Odometry), ('/colour', String), ('/cmd_vel', Twist)):
+        g.collect(msg_type, topic, 100)
+    player = g.start_node('replay_clock', 'sapientino_bag', 'replay', [
+        str(run_sh_bag), *window, '--clock', '50', '--wait-for-subscribers', '1',
+        '--wait-timeout', '30'])
+    g.spin_until(lambda: player.popen.poll() is not None, 60, 'the replay with --clock')
+    assert player.popen.returncode == 0
+    finished(g, player)
+    # --clock wins: bag time only, the recorded sim time is not played
+    assert clock and all(c.clock.sec > 1_000_000_000 for c in clock)
+    clock.clear()
+    player = g.start_node('replay_sim_clock', 'sapientino_bag', 'replay', [
+        str(run_sh_bag), *window, '--wait-for-subscribers', '1', '--wait-topics', '/clock'])
+    g.spin_until(lambda: player.popen.poll() is not None, 60, 'the replay without --clock')
+    assert player.popen.returncode == 0
+    finished(g, player)
+    g.spin_until(lambda: len(clock) >= len(recorded_clock), 10, 'the recorded /clock')
+    assert [c.clock.sec for c in clock] == recorded_clock
+
+    result = subprocess.run(
+        [sys.executable, '-c', 'from sapientino_bag.replay import main; main()',
+         str(run_sh_bag), '--wait-for-subscribers', '1', '--wait-topics', '/dfa/reward',
+         '--wait-timeout', '1'], capture_output=True, text=True, timeout=60, env=g.env)
+    assert result.returncode == 1 and 'no 1 subscriber(s) on /dfa/reward' in result.stderr
