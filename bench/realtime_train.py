@@ -6,11 +6,12 @@
 
 Starts examples/third_party_robot.py (its own odometry rate, ``--time-scale`` model seconds per
 wall second, no reset service), ``monitor_node mode:=realtime`` and ``agent_node mode:=train
-lockstep:=false`` (``episode_reset`` continue unless given) in a private ROS domain, waits for
-the agent's episode budget or ``--wall-limit``, then evaluates the saved checkpoint greedily
-from the 101 evaluation starts of the evaluation protocol (sapientino_train.evaluation: the
-contract's model, the same dynamics the robot implements) -- the third-party robot has no way
-to be put at a random start. ``--checkpoint`` fine-tunes a headless or lockstep checkpoint.
+lockstep:=false`` in a private ROS domain; the robot's ``reset`` puts it on a random free cell
+(``--robot-reset random``, the default; ``none``: a robot that cannot reset, each episode
+starts where the last ended). Waits for the agent's episode budget or ``--wall-limit``, then
+evaluates the saved checkpoint greedily from the 101 evaluation starts of the evaluation
+protocol (sapientino_train.evaluation: the contract's model, whose dynamics the robot
+implements); the greedy episodes through the robot (``eval_every`` 10) are reported too. ``--checkpoint`` fine-tunes a headless or lockstep checkpoint.
 Prints one JSON line: the run's summary.json fields that matter, the evaluation's success rate.
 """
 
@@ -50,7 +51,7 @@ def evaluate_checkpoint(path: Path, map_name: str) -> dict:
 
 def run(map_name: str, episodes: int, rate: float, time_scale: float, control_period: float,
         max_episode_steps: int, wall_limit: float, run_dir: Path, checkpoint: str = '',
-        episode_reset: str = 'continue', seed: int = 0, extra_params: dict | None = None,
+        episode_reset: str = 'auto', seed: int = 0, extra_params: dict | None = None,
         robot_args: list[str] = ()) -> dict:
     lease = reserve_domain()
     task = ','.join(SEED_TASKS[map_name])
@@ -100,14 +101,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--max-episode-steps', type=int, default=100)
     parser.add_argument('--wall-limit', type=float, default=600.0, help='seconds')
     parser.add_argument('--checkpoint', default='', help='fine-tune this checkpoint')
-    parser.add_argument('--episode-reset', default='continue')
+    parser.add_argument('--episode-reset', default='auto')
+    parser.add_argument('--robot-reset', default='random', choices=('none', 'start', 'random'),
+                        help="the example robot's reset service (none: it cannot reset)")
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--run-dir', default='')
     args = parser.parse_args(argv)
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix='realtime_train_'))
     result = run(args.map, args.episodes, args.rate, args.time_scale, args.control_period,
                  args.max_episode_steps, args.wall_limit, run_dir, args.checkpoint,
-                 args.episode_reset, args.seed)
+                 args.episode_reset, args.seed, robot_args=['--reset', args.robot_reset])
     print(json.dumps(result), flush=True)
     return 0
 

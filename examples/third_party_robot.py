@@ -12,6 +12,11 @@ control messages), not imported, so the agent is tested against an independent i
 ``--time-scale`` runs the model faster than the wall clock (10 = ten model seconds per wall
 second) so tests finish quickly; a real robot runs at 1.
 
+``--reset random`` offers a ``reset`` service (std_srvs/Trigger) that puts the robot on a random
+free, uncoloured cell with a random heading, as a simulator or an operator could; ``--reset
+start`` puts it back on ``--start``; without it (the default, like most real robots) there is
+no ``reset`` and the agent starts each episode where the robot stands.
+
 The map is only used to know where colours and walls are, as a floor sensor and bumpers would.
 """
 
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import random
 import sys
 
 import rclpy
@@ -27,6 +33,7 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 COLOURS = {'r': 'red', 'g': 'green', 'b': 'blue', 'y': 'yellow', 'p': 'pink', 'o': 'orange'}
 MAP2_EASY = ['b        ', '         ', '         ', '        g']
@@ -48,10 +55,13 @@ class ThirdPartyRobot(Node):
     """Unicycle robot on a grid: x right, y up (REP-103), 1 cell = 1 m."""
 
     def __init__(self, rows: list[str], start_col: int, start_row: int, rate_hz: float,
-                 time_scale: float) -> None:
+                 time_scale: float, reset: str = 'none', seed: int = 0) -> None:
         super().__init__('third_party_robot')
         self.rows = rows
         self.n_rows, self.n_cols = len(rows), len(rows[0])
+        self.start = (start_col, start_row)
+        self.random = random.Random(seed)
+        self.reset_kind = reset
         self.x, self.y = float(start_col), float(self.n_rows - 1 - start_row)
         self.yaw, self.v, self.yaw_rate = math.pi / 2, 0.0, 0.0
         self.cmd = Twist()
@@ -62,6 +72,24 @@ class ThirdPartyRobot(Node):
         self.colour_pub = self.create_publisher(String, 'colour', 10)
         self.create_subscription(Twist, 'cmd_vel', self.on_cmd_vel, 10)
         self.create_timer(1.0 / rate_hz, self.tick)
+        if reset != 'none':
+            self.create_service(Trigger, 'reset', self.on_reset)
+
+    def on_reset(self, request, response):
+        """Put the robot on its start cell or a random free, uncoloured one, standing still."""
+        if self.reset_kind == 'random':
+            free = [(c, r) for r in range(self.n_rows) for c in range(self.n_cols)
+                    if self.rows[r][c] == ' ']
+            col, row = self.random.choice(free)
+            self.yaw = self.random.uniform(-math.pi, math.pi)
+        else:
+            (col, row), self.yaw = self.start, math.pi / 2
+        self.x, self.y = float(col), float(self.n_rows - 1 - row)
+        self.v, self.yaw_rate, self.cmd = 0.0, 0.0, Twist()
+        self.cell = self.cell_of(self.x, self.y)
+        self.publish_odom()
+        response.success, response.message = True, f'at column {col}, row {row}'
+        return response
 
     def cell_of(self, x: float, y: float) -> tuple[int, int]:
         return round(x), self.n_rows - 1 - round(y)  # (column, row)
@@ -119,10 +147,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--rate', type=float, default=1.0, help='odometry rate, Hz')
     parser.add_argument('--time-scale', type=float, default=1.0,
                         help='model seconds per wall second (1 = real time)')
+    parser.add_argument('--reset', choices=('none', 'start', 'random'), default='none',
+                        help='offer a reset service: back to --start, or to a random free cell')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the random resets')
     args, ros_args = parser.parse_known_args(argv)
     col, row = (int(v) for v in args.start.split(','))
     rclpy.init(args=[sys.argv[0], *ros_args])
-    node = ThirdPartyRobot(read_map(args.map_file), col, row, args.rate, args.time_scale)
+    node = ThirdPartyRobot(read_map(args.map_file), col, row, args.rate, args.time_scale,
+                           args.reset, args.seed)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -66,7 +66,8 @@ def test_the_example_robot_uses_no_project_package():
         elif isinstance(node, ast.ImportFrom):
             imported.add((node.module or '').split('.')[0])
     assert not imported & PROJECT_PACKAGES, imported
-    allowed = set(sys.stdlib_module_names) | {'rclpy', 'geometry_msgs', 'nav_msgs', 'std_msgs'}
+    allowed = set(sys.stdlib_module_names) | {'rclpy', 'geometry_msgs', 'nav_msgs', 'std_msgs',
+                                               'std_srvs'}
     assert imported <= allowed, imported - allowed
 
 

@@ -86,6 +86,7 @@ class TickClock:
     max_interval: float = 0.0
     deferred: int = 0             # gradient steps owed at a tick's end (summed over ticks)
     learn_s: float = 0.0          # time spent in gradient steps
+    step_estimate: float = 0.0    # how long the next gradient step will take (s)
     last_start: float | None = None
     _overran: bool = False
 
@@ -104,18 +105,20 @@ class TickClock:
     def learn(self, due: Callable[[], int], step: Callable[[], None],
               clock: Callable[[], float]) -> int:
         """Run ``step`` (one gradient step) while ``due()`` > 0 and the tick's budget lasts;
-        returns how many ran. The first step's duration estimates the next ones'."""
+        returns how many ran. A step starts only if the estimate of its duration (from
+        the steps before, across ticks) still fits the budget."""
         if self.last_start is None:
             return 0
         deadline = self.last_start + self.learn_fraction * self.period
-        done, estimate = 0, 0.0
+        done = 0
         while due() > 0:
             now = clock()
-            if now + estimate > deadline:
+            if now + self.step_estimate > deadline:
                 break
             step()
             spent = clock() - now
-            estimate = max(estimate * 0.5, spent)
+            # Slow steps count at once, fast ones lower the estimate slowly (a loaded machine).
+            self.step_estimate = max(spent, 0.8 * self.step_estimate + 0.2 * spent)
             self.learn_s += spent
             done += 1
         after = clock()
