@@ -279,3 +279,20 @@ def test_a_late_tick_is_a_missed_deadline_and_learning_that_overran_is_named():
     assert tick.missed == 2 and tick.missed_after_learning == 1
     summary = tick.summary()
     assert summary['missed_deadlines'] == 2 and summary['max_tick_interval_s'] == 0.3
+
+
+def test_one_slow_step_does_not_stop_learning_for_good():
+    clock, tick = FakeClock(), TickClock(period=0.1, learn_fraction=0.5)
+    steps = []
+
+    def step():   # the first step slowed by the machine, then normal ones
+        clock.t += 0.2 if not steps else 0.01
+        steps.append(1)
+
+    ran = []
+    for k in range(40):
+        clock.t = max(clock.t, 0.1 * k)
+        tick.start(clock.t)
+        ran.append(tick.learn(lambda: 1, step, clock))
+    assert ran[0] == 1 and sum(ran[1:5]) == 0      # the estimate (0.2 s) exceeds the budget
+    assert sum(ran[20:]) >= 40                      # ... shrinks, and learning resumes

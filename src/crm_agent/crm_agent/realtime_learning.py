@@ -123,7 +123,12 @@ class TickClock:
             done += 1
         after = clock()
         self._overran = after > self.last_start + self.period
-        self.deferred += due()
+        owed = due()
+        if owed and not done:
+            # Nothing fitted: an estimate from one slow step must not starve learning for
+            # good, so it shrinks until a step is tried again.
+            self.step_estimate *= 0.8
+        self.deferred += owed
         return done
 
     def summary(self) -> dict:

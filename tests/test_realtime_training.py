@@ -1,0 +1,171 @@
+"""Learning in real time through the graph (``agent_node mode:=train lockstep:=false``).
+
+The robot is examples/third_party_robot.py (its own odometry rate, model time x 20, colour
+events on entry only, no ``reset`` service) or ``sim_node mode:=realtime`` (which offers
+``reset``); the monitor runs in ``realtime`` mode. What a policy learned is measured by the
+evaluation protocol (sapientino_train.evaluation: greedy from the fixed start and 100 random
+starts of the contract's model, which the example robot implements) on the checkpoint the run
+saved -- the example robot cannot be put at a random start.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from automaton_monitor.task import Task
+from crm_agent.checkpoint import load_checkpoint
+from crm_agent.dqn import DQNConfig
+from crm_agent.features import OBS_DIM
+from crm_agent.learner import Learner
+from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.maps import load_map
+from sapientino_launch.process_group import ros_args
+from sapientino_train.evaluation import evaluate
+from test_robot_swap import trained_checkpoint  # noqa: F401 - a shared fixture
+
+torch.set_num_threads(1)
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / 'examples' / 'third_party_robot.py'
+MAPS = ROOT / 'src' / 'sapientino_sim' / 'maps'
+STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+STARTUP_TIMEOUT = 60.0
+# 20 model seconds per wall second and a command every 0.05 s: one command per model second,
+# the step the contract's actions are made for; the robot integrates at 40 Hz (half-steps).
+TIME_SCALE, ROBOT_RATE, CONTROL_PERIOD = 20, 40, 0.05
+
+
+def start_robot(g, map_name: str, reset: str = 'none'):
+    return g.start_python('third_party_robot', str(EXAMPLE), [
+        '--map-file', str(MAPS / f'{map_name}.txt'), '--rate', str(ROBOT_RATE),
+        '--time-scale', str(TIME_SCALE), '--reset', reset])
+
+
+def start_monitor(g, task: str):
+    g.start_node('monitor_node', 'automaton_monitor', 'monitor_node', ros_args(params={
+        'task': task, 'mode': 'realtime'}))
+
+
+def start_agent(g, run_dir: Path, map_name: str, **params):
+    grid = load_map(map_name)
+    return g.start_node('agent_node', 'crm_agent', 'agent_node', ros_args(params={
+        'mode': 'train', 'lockstep': False, 'control_period': CONTROL_PERIOD,
+        'odom_timeout': 0.5, 'map_width': grid.cols, 'map_height': grid.rows,
+        'run_dir': str(run_dir), **params}))
+
+
+def wait_exit(g, agent, timeout: float) -> dict:
+    g.spin_until(lambda: not agent.alive(), timeout=timeout, what='agent_node to finish')
+    log = agent.log_path.read_text(errors='replace')
+    assert agent.popen.returncode == 0, log[-4000:]
+    return json.loads((Path(agent_run_dir(agent)) / 'summary.json').read_text())
+
+
+def agent_run_dir(agent) -> str:
+    argv = agent.popen.args
+    return next(a.split(':=', 1)[1] for a in argv if a.startswith('run_dir:='))
+
+
+def success_rate(learner: Learner, task: Task, map_name: str) -> float:
+    learner.lookahead = None   # real time acts plainly greedy
+    return evaluate(lambda obs, u: learner.act(obs, u, greedy=True), load_map(map_name),
+                    task, Dynamics()).success_rate
+
+
+def test_training_from_scratch_in_real_time_on_a_third_party_robot(ros_graph, tmp_path):
+    """map1_easy, task blue; the robot's own ``reset`` puts it on a random free cell
+    (``episode_reset`` auto = service), so the greedy episodes through the robot start at
+    random too. The greedy policy of the saved checkpoint must be
+    clearly better than the untrained one from the evaluation starts; the control timing is
+    in summary.json."""
+    g = ros_graph
+    start_robot(g, 'map1_easy', reset='random')
+    start_monitor(g, 'blue')
+    agent = start_agent(g, tmp_path / 'run', 'map1_easy', episodes=30, max_episode_steps=80,
+                        learning_starts=200, eval_every=10, seed=0)
+    summary = wait_exit(g, agent, timeout=STARTUP_TIMEOUT + 300)
+    assert summary['episodes'] == 30 and summary['greedy_episodes'] == 3, summary
+    assert summary['env_steps'] >= 30 and summary['updates'] > 0, summary
+    control = summary['control']
+    assert control['control_ticks'] >= summary['env_steps'], control
+    assert {'missed_deadlines', 'missed_deadlines_after_learning',
+            'max_tick_interval_s'} <= control.keys()
+    trained = load_checkpoint(summary['checkpoint'])
+    task = Task.from_description(trained.dfa_description)
+    after = success_rate(trained.learner, task, 'map1_easy')
+    before = success_rate(Learner(OBS_DIM, task.n_states, DQNConfig(), 0), task, 'map1_easy')
+    assert after >= before + 0.3, (before, after, summary)
+
+
+def test_hold_and_wait_until_the_operator_resumes(ros_graph, tmp_path):
+    """``episode_reset:=hold``: after an episode the agent publishes zero Twists until an
+    operator calls its ``resume_episode`` service; then the next episode drives."""
+    g = ros_graph
+    resume = g.node.create_client(Trigger, 'resume_episode')
+    commands = g.collect(Twist, 'cmd_vel', STEP_QOS)
+    start_robot(g, 'map1_easy')
+    start_monitor(g, 'blue')
+    agent = start_agent(g, tmp_path / 'run', 'map1_easy', episodes=2, max_episode_steps=5,
+                        episode_reset='hold', learning_starts=10_000)
+    g.spin_until(lambda: 'holding still until' in agent.log_path.read_text(errors='replace'),
+                 timeout=STARTUP_TIMEOUT, what='the first episode to end and the agent to hold')
+    held_from = len(commands)
+    g.spin_until(lambda: len(commands) >= held_from + 10, what='ten commands while holding')
+    assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in commands[held_from:])
+    assert agent.alive()
+    response = g.call(resume, Trigger.Request())
+    assert response.success, response.message
+    assert not g.call(resume, Trigger.Request()).success      # not holding any more
+    summary = wait_exit(g, agent, timeout=60)
+    assert summary['episodes'] == 2 and summary['env_steps'] == 10, summary
+
+
+def test_fine_tuning_a_headless_checkpoint_in_real_time(ros_graph, tmp_path,
+                                                        trained_checkpoint):  # noqa: F811
+    """A map2_easy policy trained headless goes on learning through the third-party robot:
+    its counters, optimiser and replay buffer continue, and it stays solved."""
+    g = ros_graph
+    headless = load_checkpoint(trained_checkpoint)
+    start_robot(g, 'map2_easy')
+    start_monitor(g, 'blue,green')
+    agent = start_agent(g, tmp_path / 'run', 'map2_easy', episodes=4, max_episode_steps=120,
+                        checkpoint=str(trained_checkpoint), eval_every=2)
+    summary = wait_exit(g, agent, timeout=STARTUP_TIMEOUT + 120)
+    log = agent.log_path.read_text(errors='replace')
+    assert f'loaded {trained_checkpoint}' in log
+    tuned = load_checkpoint(summary['checkpoint'])
+    assert summary['env_steps'] == tuned.learner.env_steps > headless.learner.env_steps
+    assert tuned.learner.updates > headless.learner.updates
+    assert len(tuned.learner.buffer) > len(headless.learner.buffer)
+    # two greedy episodes through the robot, from wherever the training episodes left it
+    assert summary['greedy_episodes'] == 2 and summary['greedy_success_rate'] == 1.0, summary
+    task = Task.from_description(tuned.dfa_description)
+    assert success_rate(tuned.learner, task, 'map2_easy') >= 0.9
+
+
+def test_sim_node_in_realtime_mode_trains_with_its_reset_service(ros_graph, tmp_path):
+    """``sim_node mode:=realtime`` offers ``reset``: every episode starts from its start
+    cell (``episode_reset`` auto = service)."""
+    g = ros_graph
+    g.start_node('sim_node', 'sapientino_sim', 'sim_node', ros_args(params={
+        'map': 'map1_easy', 'mode': 'realtime', 'rate': 1.0 / CONTROL_PERIOD}))
+    odoms = g.collect(Odometry, 'odom', STEP_QOS)
+    g.spin_until(lambda: odoms, timeout=STARTUP_TIMEOUT, what='the simulator up')
+    start_monitor(g, 'blue')
+    agent = start_agent(g, tmp_path / 'run', 'map1_easy', episodes=3, max_episode_steps=12,
+                        learning_starts=20, eval_every=0)
+    summary = wait_exit(g, agent, timeout=STARTUP_TIMEOUT + 60)
+    assert summary['episodes'] == 3 and summary['updates'] > 0, summary
+    start = odoms[0].pose.pose.position
+    back = sum(1 for a, b in zip(odoms, odoms[1:])
+               if (a.pose.pose.position.x, a.pose.pose.position.y) != (start.x, start.y)
+               and (b.pose.pose.position.x, b.pose.pose.position.y) == (start.x, start.y))
+    assert back >= 2, 'the robot was not put back to its start between episodes'
