@@ -17,6 +17,12 @@ free, uncoloured cell with a random heading, as a simulator or an operator could
 start`` puts it back on ``--start``; without it (the default, like most real robots) there is
 no ``reset`` and the agent starts each episode where the robot stands.
 
+Sensor faults, to test what a real robot's sensors do (all off by default): ``--odom-noise S``
+adds Gaussian noise of S metres to the reported position; ``--odom-every N`` publishes only
+every N-th odometry (slower than ``--rate``); ``--colour-miss P`` loses an entry event with
+probability P, ``--colour-twice P`` reports it twice, ``--colour-neighbour P`` reports, on
+entering an uncoloured cell next to a coloured one, that neighbour's colour.
+
 The map is only used to know where colours and walls are, as a floor sensor and bumpers would.
 """
 
@@ -55,13 +61,19 @@ class ThirdPartyRobot(Node):
     """Unicycle robot on a grid: x right, y up (REP-103), 1 cell = 1 m."""
 
     def __init__(self, rows: list[str], start_col: int, start_row: int, rate_hz: float,
-                 time_scale: float, reset: str = 'none', seed: int = 0) -> None:
+                 time_scale: float, reset: str = 'none', seed: int = 0,
+                 faults: argparse.Namespace | None = None) -> None:
         super().__init__('third_party_robot')
         self.rows = rows
         self.n_rows, self.n_cols = len(rows), len(rows[0])
         self.start = (start_col, start_row)
         self.random = random.Random(seed)
         self.reset_kind = reset
+        self.faults = faults or argparse.Namespace(odom_noise=0.0, odom_every=1,
+                                                   colour_miss=0.0, colour_twice=0.0,
+                                                   colour_neighbour=0.0)
+        self.fault_random = random.Random(seed + 1)
+        self.ticks = 0
         self.x, self.y = float(start_col), float(self.n_rows - 1 - start_row)
         self.yaw, self.v, self.yaw_rate = math.pi / 2, 0.0, 0.0
         self.cmd = Twist()
@@ -120,19 +132,39 @@ class ThirdPartyRobot(Node):
             if (clamped_x, clamped_y) != (nx, ny):
                 self.v = 0.0
             self.x, self.y = clamped_x, clamped_y
-            if cell != self.cell and self.char_at(cell) in COLOURS:
-                self.colour_pub.publish(String(data=COLOURS[self.char_at(cell)]))
+            if cell != self.cell:
+                self.report_entry(cell)
             self.cell = cell
         self.sim_time_ns += int(self.dt * 1e9)
-        self.publish_odom()
+        self.ticks += 1
+        if self.ticks % max(1, self.faults.odom_every) == 0:
+            self.publish_odom()
+
+    def report_entry(self, cell: tuple[int, int]) -> None:
+        """The floor sensor on entering ``cell``, with the faults asked for."""
+        f, rnd = self.faults, self.fault_random
+        char = self.char_at(cell)
+        if char not in COLOURS:
+            col, row = cell
+            near = [self.char_at((col + dc, row + dr)) for dc, dr in
+                    ((1, 0), (-1, 0), (0, 1), (0, -1))]
+            near = [c for c in near if c in COLOURS]
+            if near and rnd.random() < f.colour_neighbour:
+                self.colour_pub.publish(String(data=COLOURS[near[0]]))
+            return
+        if rnd.random() < f.colour_miss:
+            return
+        for _ in range(2 if rnd.random() < f.colour_twice else 1):
+            self.colour_pub.publish(String(data=COLOURS[char]))
 
     def publish_odom(self) -> None:
         msg = Odometry()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = 'odom'
         msg.child_frame_id = 'base_link'
-        msg.pose.pose.position.x = self.x
-        msg.pose.pose.position.y = self.y
+        noise = self.faults.odom_noise
+        msg.pose.pose.position.x = self.x + (self.fault_random.gauss(0, noise) if noise else 0.0)
+        msg.pose.pose.position.y = self.y + (self.fault_random.gauss(0, noise) if noise else 0.0)
         msg.pose.pose.orientation.z = math.sin(self.yaw / 2)
         msg.pose.pose.orientation.w = math.cos(self.yaw / 2)
         msg.twist.twist.linear.x = self.v
@@ -150,11 +182,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--reset', choices=('none', 'start', 'random'), default='none',
                         help='offer a reset service: back to --start, or to a random free cell')
     parser.add_argument('--seed', type=int, default=0, help='seed of the random resets')
+    parser.add_argument('--odom-noise', type=float, default=0.0,
+                        help='Gaussian noise on the reported position, m')
+    parser.add_argument('--odom-every', type=int, default=1,
+                        help='publish only every N-th odometry')
+    parser.add_argument('--colour-miss', type=float, default=0.0,
+                        help='probability that an entry event is lost')
+    parser.add_argument('--colour-twice', type=float, default=0.0,
+                        help='probability that an entry event is reported twice')
+    parser.add_argument('--colour-neighbour', type=float, default=0.0,
+                        help="probability of reporting a neighbouring cell's colour")
     args, ros_args = parser.parse_known_args(argv)
     col, row = (int(v) for v in args.start.split(','))
     rclpy.init(args=[sys.argv[0], *ros_args])
     node = ThirdPartyRobot(read_map(args.map_file), col, row, args.rate, args.time_scale,
-                           args.reset, args.seed)
+                           args.reset, args.seed, args)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -296,3 +296,16 @@ def test_one_slow_step_does_not_stop_learning_for_good():
         ran.append(tick.learn(lambda: 1, step, clock))
     assert ran[0] == 1 and sum(ran[1:5]) == 0      # the estimate (0.2 s) exceeds the budget
     assert sum(ran[20:]) >= 40                      # ... shrinks, and learning resumes
+
+
+def test_the_monitors_debounce_drops_a_colour_reported_twice_but_not_a_re_entry():
+    task = Task.from_task_string('blue,green', RewardSettings(shaping='none'))
+    monitor = EpisodeMonitor(task, 'realtime', debounce_s=0.5)
+    monitor.reset()
+    assert monitor.on_colour('blue', 10.0) is not None
+    assert monitor.on_colour('blue', 10.01) is None        # the same entry reported twice
+    assert monitor.debounced == 1 and monitor.steps == 1
+    assert monitor.on_colour('blue', 11.0) is not None     # a real re-entry, later
+    assert monitor.on_colour('green', 11.05) is not None   # another colour is never held
+    with pytest.raises(ValueError, match='debounce'):
+        EpisodeMonitor(task, 'realtime', debounce_s=-1.0)

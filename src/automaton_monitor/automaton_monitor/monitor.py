@@ -63,9 +63,16 @@ class EpisodeMonitor:
     """The task's DFA state over one episode at a time (see the module docstring for modes)."""
 
     def __init__(self, task: Task, mode: str = 'lockstep',
-                 map_colours: Iterable[str] | None = None) -> None:
+                 map_colours: Iterable[str] | None = None, debounce_s: float = 0.0) -> None:
+        """``debounce_s`` (realtime mode): the same colour again within this many seconds of
+        the last event is a sensor reporting one entry twice, and is dropped (0: off)."""
         if mode not in MONITOR_MODES:
             raise ValueError(f'mode must be one of {", ".join(MONITOR_MODES)}, got {mode!r}')
+        if not debounce_s >= 0.0:
+            raise ValueError(f'debounce must be >= 0 s, got {debounce_s!r}')
+        self.debounce_s = float(debounce_s)
+        self.last_event: tuple[str, float] | None = None   # (colour, time s) of the last one
+        self.debounced = 0
         self.task = task
         self.mode = mode
         self.map_colours: frozenset[str] | None = None
@@ -100,11 +107,17 @@ class EpisodeMonitor:
             return True
         return self.map_colours is not None and colour_event not in self.map_colours
 
-    def on_colour(self, colour_event: str) -> StepRecord | None:
-        """Process one ``colour`` message; return the record to publish, or ``None``."""
+    def on_colour(self, colour_event: str, now_s: float | None = None) -> StepRecord | None:
+        """Process one ``colour`` message (received at ``now_s``, monotonic s: the debounce's
+        clock); return the record to publish, or ``None``."""
         event = None if self.is_unknown(colour_event) else (colour_event or None)
         if self.mode == 'realtime' and (event is None or self.done):
             return None
+        if self.mode == 'realtime' and self.debounce_s > 0.0 and now_s is not None:
+            last, self.last_event = self.last_event, (event, now_s)
+            if last is not None and last[0] == event and now_s - last[1] < self.debounce_s:
+                self.debounced += 1
+                return None
         u = self.dfa_state
         record = StepRecord(self.episode, self.steps, u, self.task.step(u, event),
                             tuple(self.task.counterfactual(event)))

@@ -9,6 +9,7 @@ parameters and behaviour in docs/automaton_monitor.md.
 from __future__ import annotations
 
 import json
+import time
 
 from automaton_monitor.description import to_json
 from automaton_monitor.formula import FormulaError
@@ -59,6 +60,8 @@ class MonitorNode(Node):
         defaults = RewardSettings()
         task_string = self._declare('task', '', 'LDLf/LTLf formula or colour list (blue,green)')
         mode = self._declare('mode', 'lockstep', f'one of {", ".join(MONITOR_MODES)}')
+        debounce = self._declare('debounce', 0.0, 'realtime mode: the same colour again within '
+                                 'this many seconds is one entry reported twice (0: off)')
         reward = {
             'step_cost': self._declare('step_cost', defaults.step_cost, 'reward of every step'),
             'goal_reward': self._declare('goal_reward', defaults.goal_reward,
@@ -100,7 +103,10 @@ class MonitorNode(Node):
         if mode not in MONITOR_MODES:
             raise ConfigError(f"parameter 'mode' must be one of {', '.join(MONITOR_MODES)}, "
                               f'got {mode!r}')
-        self.monitor = EpisodeMonitor(self.task, mode)
+        try:
+            self.monitor = EpisodeMonitor(self.task, mode, debounce_s=float(debounce))
+        except (TypeError, ValueError) as error:
+            raise ConfigError(f"parameter 'debounce': {error}") from error
 
         self.description_pub = self.create_publisher(String, 'dfa/description', LATCHED_QOS)
         self.state_pub = self.create_publisher(Int32, 'dfa/state', LATCHED_QOS)
@@ -166,7 +172,7 @@ class MonitorNode(Node):
                     'of the task nor a colour of the map): treated as no event',
                     throttle_duration_sec=WARN_PERIOD_S)
             was_done = self.monitor.done
-            record = self.monitor.on_colour(colour_event)
+            record = self.monitor.on_colour(colour_event, time.monotonic())
             if record is None:
                 if was_done and colour_event:
                     self.get_logger().info('episode over: event ignored until dfa/reset',
