@@ -10,7 +10,7 @@ file of the plain series is replayed into a fresh recorder: latched state first.
 
 import shutil
 
-from crm_agent.offline_trainer import main as train_offline
+from sapientino_train.offline_trainer import main as train_offline
 from sapientino_bag.bag_cli import main as bag_main
 from sapientino_bag.bag_reader import BagReader
 from run_sh_bag import (assert_same_messages, by_topic, expected_window,  # noqa: F401

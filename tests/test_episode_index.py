@@ -53,9 +53,9 @@ def stepped_bag(folder, episodes=4, steps=5, **writer_args):
                 table.add('/colour', t, colour)
                 last = step == steps
                 ok = bool(last and episode % 2)
-                table = [(1, -0.1, last, ok), (1, 0.0, last, ok)]   # two DFA states
+                rows = [(1, -0.1, last, ok), (1, 0.0, last, ok)]    # two DFA states
                 record = Float64MultiArray(data=encode_dfa_step(episode, step, 0, 1, -0.1, last,
-                                                                ok, table))
+                                                                ok, rows))
                 writer.write('/dfa/step', serialize_message(record), t + 1)
                 table.add('/dfa/step', t + 1, record)
                 t += S
