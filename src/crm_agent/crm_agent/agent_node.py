@@ -15,7 +15,6 @@ publish it best-effort as well as reliable ones; only the newest message counts 
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import sys
@@ -26,6 +25,7 @@ import numpy as np
 import torch
 
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from crm_agent.checkpoint import task_key as _task_key
 from crm_agent.crm import decision_states, parse_dfa_step
 from crm_agent.dqn import DQNConfig, field_help
 from crm_agent.lookahead import MapModel, attach_lookahead, walls_from_occupancy
@@ -37,7 +37,7 @@ from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.lockstep import (TRANSITION_FIELDS, Act, EpisodeOver, LockstepAgent, Odometry,
                                 Phase, RobotLockstep)
 from crm_agent.realtime import LatestOdometry
-from crm_agent.run_log import RunLog
+from crm_agent.run_log import RunLog, append_csv
 from crm_agent.twist import action_to_twist
 
 import rclpy
@@ -351,9 +351,8 @@ class AgentNode(Node):
         if self.run_dir is not None:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             if self.p['record_transitions']:
-                self._transition_file = (self.run_dir / 'transitions.csv').open('w', newline='')
-                writer = csv.DictWriter(self._transition_file, TRANSITION_FIELDS)
-                writer.writeheader()
+                self._transition_file, writer = append_csv(self.run_dir / 'transitions.csv',
+                                                           TRANSITION_FIELDS)
                 transition_log = writer.writerow
         self.log = RunLog(self.run_dir)
         self.agent = LockstepAgent(self.learner, decision, bool(self.p['crm']),
@@ -754,13 +753,6 @@ def _trigger_problem(future) -> str | None:
     if not response.success:
         return f'success false: {response.message[:80]!r}'
     return None
-
-
-def _task_key(description: dict) -> tuple:
-    """What must agree between a checkpoint's task and the monitor's: the DFA itself."""
-    return (int(description.get('n_states', -1)), json.dumps(description.get('transitions'),
-                                                             sort_keys=True),
-            tuple(description.get('accepting', ())), tuple(description.get('failure', ())))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -49,6 +49,14 @@ class Checkpoint:
     map_model: MapModel | None = None
 
 
+def task_key(description: dict) -> tuple:
+    """What must agree between a checkpoint's task and the one it resumes on: the DFA itself
+    (states, transitions, accepting and failure states), not just the number of states."""
+    return (int(description.get('n_states', -1)), json.dumps(description.get('transitions'),
+                                                             sort_keys=True),
+            tuple(description.get('accepting', ())), tuple(description.get('failure', ())))
+
+
 def save_checkpoint(path: str | Path, learner: Learner, dfa_description: dict, extent: Extent,
                     map_name: str = '', metadata: dict | None = None,
                     include_buffer: bool = True, map_model: MapModel | None = None) -> Path:

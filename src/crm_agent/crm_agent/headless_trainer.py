@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, task_key
 from crm_agent.crm import crm_from_tables, tables_from_task
 from crm_agent.dqn import DQNConfig, add_config_arguments, config_from_args
 from crm_agent.evaluation import EVAL_SEED, EvalResult, evaluate
@@ -138,6 +138,10 @@ class HeadlessTrainer:
             raise ValueError(f'random_start_speed must lie in [0, 1], got '
                              f'{options.random_start_speed}')
         self.options = options
+        # A checkpoint brings its own settings (network size, buffer, schedule), not the flags'.
+        loaded = load_checkpoint(options.checkpoint) if options.checkpoint else None
+        if loaded is not None:
+            config = loaded.learner.config
         self.config = config
         self.grid = load_map(options.map)
         self.task_string = options.task or seed_task_string(options.map)
@@ -148,12 +152,11 @@ class HeadlessTrainer:
         self.dyn = Dynamics()
         self.extent = Extent(self.grid.cols, self.grid.rows, self.dyn.v_max)
         self.tables = tables_from_task(self.task)
-        if options.checkpoint:
-            loaded = load_checkpoint(options.checkpoint, config=config)
-            if loaded.learner.n_dfa_states != self.task.n_states:
-                raise ValueError(f'checkpoint {options.checkpoint} has '
-                                 f'{loaded.learner.n_dfa_states} DFA states, the task '
-                                 f'{self.task_string!r} has {self.task.n_states}')
+        if loaded is not None:
+            if task_key(loaded.dfa_description) != task_key(self.description):
+                raise ValueError(f'checkpoint {options.checkpoint} was trained on task '
+                                 f'{loaded.dfa_description.get("formula")!r}, not on '
+                                 f'{self.task_string!r} (another DFA)')
             self.learner = loaded.learner
             loaded_model = loaded.map_model
         else:

@@ -20,8 +20,35 @@ EVALUATION_FIELDS = ('episode', 'env_steps', 'updates', 'success_rate', 'random_
                      'fixed_start_length', 'episodes', 'solved', 'wall_s')
 
 
+class RunLogError(ValueError):
+    """A run folder's CSV whose header is not the one this version writes (names the file)."""
+
+
+def append_csv(path: Path, columns: tuple[str, ...]) -> tuple:
+    """Open ``path`` for appending rows of ``columns``: (handle, csv.DictWriter).
+
+    A new or empty file gets the header; an existing one keeps its rows (a run resumed into
+    the same folder continues the history) and must carry the same header.
+    """
+    path = Path(path)
+    existing = path.read_text().splitlines()[:1] if path.is_file() else []
+    if existing and existing[0].strip() and next(csv.reader(existing)) != list(columns):
+        raise RunLogError(f'{path}: header {existing[0]!r} is not {",".join(columns)!r}; '
+                          f'cannot append to it (move it away or pick another run folder)')
+    handle = path.open('a', newline='')
+    writer = csv.DictWriter(handle, fieldnames=columns, extrasaction='ignore')
+    if not existing or not existing[0].strip():
+        writer.writeheader()
+        handle.flush()
+    return handle, writer
+
+
 class RunLog:
-    """Append-only run outputs under ``run_dir`` (nothing is written when it is None)."""
+    """Append-only run outputs under ``run_dir`` (nothing is written when it is None).
+
+    Opening a folder that already holds ``episodes.csv`` / ``evaluations.csv`` appends to them
+    (a resumed run keeps its history); ``summary.json`` is rewritten at the end.
+    """
 
     def __init__(self, run_dir: str | Path | None, tensorboard: bool = True) -> None:
         self.run_dir = Path(run_dir) if run_dir else None
@@ -32,10 +59,7 @@ class RunLog:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         for name, columns in (('episodes.csv', EPISODE_FIELDS),
                               ('evaluations.csv', EVALUATION_FIELDS)):
-            handle = (self.run_dir / name).open('w', newline='')
-            writer = csv.DictWriter(handle, fieldnames=columns, extrasaction='ignore')
-            writer.writeheader()
-            self._files[name] = (handle, writer)
+            self._files[name] = append_csv(self.run_dir / name, columns)
         if tensorboard:
             try:
                 from torch.utils.tensorboard import SummaryWriter
