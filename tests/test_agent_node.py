@@ -11,14 +11,14 @@ import json
 import signal
 
 import numpy as np
-import pytest
 import torch
 
 from crm_agent.crm import DfaStepRecord
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import OBS_DIM, Extent, odometry_features
+from crm_agent.features import OBS_DIM, Extent
 from crm_agent.learner import Learner
 from crm_agent.lockstep import Act, EpisodeOver, LockstepAgent, Odometry, Phase, RobotLockstep
+from transition_replay import check_episode, features_of
 
 torch.set_num_threads(1)
 
@@ -203,29 +203,9 @@ def test_lockstep_training_through_dds_is_aligned_and_learns(ros_graph, tmp_path
     for number in sorted(episodes):
         steps = episodes[number]
         events = [m.data for m in colours[offset:offset + len(steps) + 1]]
-        features = []
-        for m in odoms[offset:offset + len(steps) + 1]:
-            q = m.pose.pose.orientation
-            yaw = float(np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y ** 2 + q.z ** 2)))
-            features.append(odometry_features(m.pose.pose.position.x, m.pose.pose.position.y,
-                                              yaw, m.twist.twist.linear.x, extent))
+        features = [features_of(m, extent) for m in odoms[offset:offset + len(steps) + 1]]
         offset += len(steps) + 1
-        u = task.step(task.initial, events[0] or None).u_next
-        for k, row in enumerate(steps, start=1):
-            expected = task.step(u, events[k] or None)
-            assert int(row['step']) == k
-            assert int(row['dfa_state']) == u
-            assert int(row['next_dfa_state']) == expected.u_next
-            assert float(row['reward']) == pytest.approx(expected.reward, abs=1e-12)
-            assert (row['terminal'] == 'True') == expected.terminal
-            np.testing.assert_allclose([float(v) for v in row['obs'].split()],
-                                       features[k - 1], atol=1e-6)
-            np.testing.assert_allclose([float(v) for v in row['next_obs'].split()],
-                                       features[k], atol=1e-6)
-            assert int(row['stored']) == decision
-            u = expected.u_next
-        last = steps[-1]
-        assert last['terminal'] == 'True' or len(steps) == 80  # goal or time limit only
+        check_episode(task, steps, events, features, decision, max_episode_steps=80)
 
 
 def test_ctrl_c_saves_the_checkpoint_and_exits_cleanly(ros_graph, tmp_path):

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from crm_agent.checkpoint import state_digest
 from crm_agent.checkpoint import task_key as _task_key
 from crm_agent.crm import decision_states, parse_dfa_step
 from crm_agent.dqn import DQNConfig, field_help
@@ -36,8 +37,9 @@ from crm_agent.return_bounds import return_bounds
 from crm_agent.learning_curve import plot_learning_curve
 from crm_agent.lockstep import (TRANSITION_FIELDS, Act, EpisodeOver, LockstepAgent, Odometry,
                                 Phase, RobotLockstep)
+from crm_agent.peer_return import Announcement, PeerReturns, map_key
 from crm_agent.realtime import LatestOdometry
-from crm_agent.run_log import RunLog, append_csv
+from crm_agent.run_log import RunLog, append_csv, drop_rows_after
 from crm_agent.twist import action_to_twist
 
 import rclpy
@@ -58,6 +60,8 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 # drivers) and reliable ones; a lost message only means acting on the previous one.
 REALTIME_ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 WARN_PERIOD_S = 5.0
+#: After a peer came back, its episode restarts this much later (and once its services are up).
+PEER_RETURN_GRACE_S = 1.0
 MODES = ('train', 'eval')
 # realtime_steps values other than a running episode's tick count
 RT_RESETTING = -2   # dfa/reset (and the robot's reset) requested, not answered yet: hold still
@@ -84,6 +88,9 @@ class AgentNode(Node):
         'robots': ([''], "robot namespaces; [''] = this node's own namespace"),
         'run_dir': ('', 'output folder: checkpoints/, episodes.csv, summary.json, ...'),
         'checkpoint': ('', 'checkpoint to resume training from or to evaluate'),
+        'resume': (False, 'with checkpoint: continue that run (its episode schedule; '
+                   'run_dir keeps the history up to the checkpoint) instead of training '
+                   '`episodes` more from its weights'),
         'eval_every': (10, 'greedy evaluation episodes after every this many training episodes'),
         'eval_episodes': (1, 'greedy episodes per evaluation'),
         'checkpoint_every': (50, 'save checkpoints/last.pt every this many training episodes'),
@@ -157,6 +164,9 @@ class AgentNode(Node):
         self.greedy_rows: list[dict] = []
         self.train_success: list[float] = []
         self.aborted = 0
+        self.peers = PeerReturns()        # latched announcements: tells a restarted peer
+        self.reset_waiting: set[str] = set()   # robots whose reset waits for their services
+        self.reset_not_before: dict[str, float] = {}   # monotonic time, after a peer returned
         self._transition_file = None
 
         self.robots = {name: RobotLockstep(name) for name in self.robot_names}
@@ -214,7 +224,7 @@ class AgentNode(Node):
                                   f'{p[name]!r}')
             p[name] = float(p[name])
         for name in ('crm', 'lockstep', 'save_buffer', 'record_transitions',
-                     'realtime_lookahead'):
+                     'realtime_lookahead', 'resume'):
             if not isinstance(p[name], bool):
                 raise ConfigError(f'parameter {name!r} must be true or false, got {p[name]!r}')
         if not isinstance(p['robots'], (list, tuple)) or not all(
@@ -223,6 +233,8 @@ class AgentNode(Node):
                               f"{p['robots']!r}")
         if p['mode'] == 'train' and not p['lockstep']:
             raise ConfigError("mode 'train' needs lockstep:=true (real-time mode only drives)")
+        if p['resume'] and not (p['checkpoint'] and p['mode'] == 'train'):
+            raise ConfigError("parameter 'resume' needs mode 'train' and a 'checkpoint'")
         if p['episodes'] < 1 or p['max_episode_steps'] < 1:
             raise ConfigError("parameters 'episodes' and 'max_episode_steps' must be >= 1")
 
@@ -238,6 +250,13 @@ class AgentNode(Node):
         except (ValueError, KeyError, TypeError) as error:
             self.get_logger().error(f'{_topic(robot, "dfa/description")}: unusable DFA '
                                     f'description ({error})', throttle_duration_sec=WARN_PERIOD_S)
+            return
+        announcement = self.peers.announced(robot, 'task', _task_key(description))
+        if announcement is Announcement.CHANGED:
+            self._peer_changed(robot, 'dfa/description', 'another task')
+            return
+        if announcement is Announcement.SAME:
+            self._peer_returned(robot, 'dfa/description', 'monitor')
             return
         if self.description is None:
             self.description = description
@@ -263,6 +282,14 @@ class AgentNode(Node):
             self.get_logger().error(f'{_topic(robot, "map")}: {error}',
                                     throttle_duration_sec=WARN_PERIOD_S)
             return
+        announcement = self.peers.announced(robot, 'map', map_key(
+            extent.width, extent.height, np.asarray(msg.data, dtype=np.int8).tobytes()))
+        if announcement is Announcement.CHANGED:
+            self._peer_changed(robot, 'map', 'another map')
+            return
+        if announcement is Announcement.SAME:
+            self._peer_returned(robot, 'map', 'simulator')
+            return
         if abs(msg.info.resolution - 1.0) > 1e-9:
             self.get_logger().warning(f'{_topic(robot, "map")} resolution is '
                                       f'{msg.info.resolution} m; features assume 1 m cells',
@@ -276,6 +303,30 @@ class AgentNode(Node):
                 f'{_topic(robot, "map")} is {extent.width} x {extent.height} cells, the agent '
                 f'uses {self.extent.width} x {self.extent.height} (checkpoint or parameters)',
                 throttle_duration_sec=WARN_PERIOD_S)
+
+    def _peer_returned(self, robot: str, topic: str, peer: str) -> None:
+        """A latched input heard again, unchanged: its node restarted (crm_agent.peer_return).
+        In lockstep the episode it cut is begun again once the robot's services are back."""
+        if self.agent is None or not self.p['lockstep']:
+            self.get_logger().info(f'{_topic(robot, topic)} announced again, unchanged (the '
+                                   f'{peer} restarted)')
+            return
+        if self.agent.cut_by_peer(self.robots[robot]):
+            self.get_logger().warning(
+                f'robot {robot!r}: {_topic(robot, topic)} announced again, unchanged: the '
+                f'{peer} restarted; restarting the episode it cut '
+                f'({self.agent.peer_restarts} so far)')
+            # The returned node matches its other peers (simulator <-> monitor) by discovery,
+            # which the agent cannot see: a step 0 published before that would be lost.
+            self.reset_not_before[robot] = time.monotonic() + PEER_RETURN_GRACE_S
+            self.start_episode(robot)
+
+    def _peer_changed(self, robot: str, topic: str, what: str) -> None:
+        self.get_logger().error(
+            f'{_topic(robot, topic)} announced {what} than at start-up (a node came back with '
+            f'other parameters): stopping; the checkpoint is saved')
+        self.exit_code = 2
+        self.done = True
 
     def try_start(self) -> None:
         """Build the learner once the task, the extent and the services are known."""
@@ -303,6 +354,14 @@ class AgentNode(Node):
             for name in self.robot_names:
                 self._realtime_begin(name)
             self.control_timer = self.create_timer(self.p['control_period'], self.on_control)
+
+    def _resumed_schedule(self) -> dict | None:
+        """``resume``: the episode schedule the checkpoint stored (older checkpoints: its
+        training episodes, no evaluation pending)."""
+        if not self.p['resume']:
+            return None
+        return self.checkpoint.metadata.get('schedule') or {
+            'finished_train': self.learner.episodes, 'finished_greedy': 0, 'pending_greedy': 0}
 
     def _missing_for_start(self) -> list[str]:
         """What start-up still waits for, besides the task and the extent.
@@ -348,8 +407,12 @@ class AgentNode(Node):
         decision = decision_states(n_states, description['accepting'], description['failure'])
         self.terminal_states = set(description['accepting']) | set(description['failure'])
         transition_log = None
+        schedule = self._resumed_schedule()
         if self.run_dir is not None:
             self.run_dir.mkdir(parents=True, exist_ok=True)
+            if schedule is not None:
+                drop_rows_after(self.run_dir, schedule['finished_train'],
+                                schedule['finished_greedy'])
             if self.p['record_transitions']:
                 self._transition_file, writer = append_csv(self.run_dir / 'transitions.csv',
                                                            TRANSITION_FIELDS)
@@ -361,6 +424,16 @@ class AgentNode(Node):
                                    int(self.p['eval_episodes']), transition_log,
                                    self.map_model, self.extent,
                                    (self.task.next_state, self.task.reward))
+        if schedule is not None:
+            try:
+                self.agent.resume(schedule)
+            except ValueError as error:
+                raise ConfigError(f"parameter 'checkpoint': {error}") from None
+            self.get_logger().info(
+                f'resumed from {self.p["checkpoint"]}: {self.agent.finished_train} training '
+                f'episodes done, {self.learner.env_steps} env steps, {self.learner.updates} '
+                f'updates, replay buffer {len(self.learner.buffer)}, state digest '
+                f'{state_digest(self.learner)}')
         self.started_wall = time.monotonic()
         self.start_env_steps = self.learner.env_steps
         self.get_logger().info(
@@ -385,11 +458,26 @@ class AgentNode(Node):
         robot = self.robots[name]
         robot.begin_reset(greedy)
         self.progress_at[name] = time.monotonic()
-        future = self.dfa_reset_clients[name].call_async(Trigger.Request())
-        future.add_done_callback(lambda f, n=name: self.on_dfa_reset(n, f))
+        self._send_reset(name)
 
-    def on_dfa_reset(self, name: str, future) -> None:
+    def _send_reset(self, name: str) -> None:
         robot = self.robots[name]
+        if time.monotonic() < self.reset_not_before.get(name, 0.0) or not (
+                self.dfa_reset_clients[name].service_is_ready()
+                and self.reset_clients[name].service_is_ready()):
+            # A restarted peer: its services are not discovered yet (a request now would be
+            # lost); the watchdog sends the reset once they are.
+            self.reset_waiting.add(name)
+            return
+        self.reset_waiting.discard(name)
+        future = self.dfa_reset_clients[name].call_async(Trigger.Request())
+        generation = robot.reset_generation
+        future.add_done_callback(lambda f, n=name: self.on_dfa_reset(n, f, generation))
+
+    def on_dfa_reset(self, name: str, future, generation: int) -> None:
+        robot = self.robots[name]
+        if generation != robot.reset_generation:
+            return   # the answer to a reset that was superseded (a peer restarted)
         try:
             response = future.result()
             episode = int(json.loads(response.message)['episode'])
@@ -400,9 +488,11 @@ class AgentNode(Node):
             return
         robot.monitor_reset_done(episode)
         future = self.reset_clients[name].call_async(Trigger.Request())
-        future.add_done_callback(lambda f, n=name: self.on_sim_reset(n, f))
+        future.add_done_callback(lambda f, n=name: self.on_sim_reset(n, f, generation))
 
-    def on_sim_reset(self, name: str, future) -> None:
+    def on_sim_reset(self, name: str, future, generation: int) -> None:
+        if generation != self.robots[name].reset_generation:
+            return
         try:
             future.result()
         except Exception as error:
@@ -537,6 +627,12 @@ class AgentNode(Node):
         if self.agent is None or not self.p['lockstep']:
             return
         now = time.monotonic()
+        for name in list(self.reset_waiting):
+            robot = self.robots[name]
+            if robot.phase == Phase.RESETTING_MONITOR:
+                self._send_reset(name)
+            else:
+                self.reset_waiting.discard(name)
         for name, robot in self.robots.items():
             if robot.phase in (Phase.IDLE, Phase.OVER):
                 continue
@@ -695,7 +791,9 @@ class AgentNode(Node):
                                self.description, self.extent, metadata={
                                    'source': 'agent_node', 'crm': bool(self.p['crm']),
                                    'robots': self.robot_names,
-                                   'episodes': self.learner.episodes},
+                                   'episodes': self.learner.episodes,
+                                   'schedule': self.agent.schedule_state() if self.agent
+                                   else None},
                                include_buffer=bool(self.p['save_buffer']),
                                map_model=self.map_model)
 
@@ -726,7 +824,8 @@ class AgentNode(Node):
             'steps_per_s': round((learner.env_steps - self.start_env_steps) / max(wall, 1e-9), 1)
             if learner else 0.0,
             'misaligned_steps': self.agent.misaligned if self.agent else 0,
-            'restarted_episodes': self.aborted,
+            'restarted_episodes': self.aborted + (self.agent.peer_restarts if self.agent else 0),
+            'restarted_after_peer_return': self.agent.peer_restarts if self.agent else 0,
             'wall_time_s': round(wall, 2),
             'checkpoint': str(path) if path else None,
         }

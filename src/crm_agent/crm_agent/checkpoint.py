@@ -17,6 +17,7 @@ JSON strings only. Contents:
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -47,6 +48,29 @@ class Checkpoint:
     metadata: dict
     path: Path | None = None
     map_model: MapModel | None = None
+
+
+def state_digest(learner: Learner) -> str:
+    """A short hash of everything a checkpoint stores of ``learner`` (networks, optimiser,
+    counters, random generators, replay buffer): two learners with the same digest resume
+    identically. Logged by a resuming agent_node."""
+    digest = hashlib.sha256()
+
+    def feed(value) -> None:
+        if isinstance(value, torch.Tensor):
+            digest.update(value.detach().cpu().contiguous().numpy().tobytes())
+        elif isinstance(value, dict):
+            for key in sorted(value, key=str):
+                digest.update(str(key).encode())
+                feed(value[key])
+        elif isinstance(value, (list, tuple)):
+            for item in value:
+                feed(item)
+        else:
+            digest.update(repr(value).encode())
+
+    feed(learner.state_dict(include_buffer=True))
+    return digest.hexdigest()[:16]
 
 
 def task_key(description: dict) -> tuple:

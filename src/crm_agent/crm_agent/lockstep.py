@@ -68,6 +68,9 @@ class RobotLockstep:
     odometry_count: int = 0               # odometry messages since the simulator reset request
     records: dict[int, DfaStepRecord] = field(default_factory=dict)
     dropped_records: int = 0
+    # Incremented by every begin_reset: a service answer that arrives for an older reset
+    # (a request to a node that died and came back) is recognised by it and ignored.
+    reset_generation: int = 0
     # the current episode's running values
     dfa_state: int = 0
     last_odometry: Odometry | None = None
@@ -81,6 +84,7 @@ class RobotLockstep:
     def begin_reset(self, greedy: bool = False) -> None:
         """Called right before sending ``dfa/reset``: forget everything of the last episode."""
         self.phase = Phase.RESETTING_MONITOR
+        self.reset_generation += 1
         self.monitor_episode = None
         self.greedy = greedy
         self.odometry.clear()
@@ -199,6 +203,7 @@ class LockstepAgent:
         self.started_greedy = self.finished_greedy = 0
         self.pending_greedy = 0
         self.misaligned = 0                    # records whose u disagreed with ours (must be 0)
+        self.peer_restarts = 0                 # episodes cut by a peer's restart, begun again
         # crm_agent.lookahead.MapModel learned from every step (what entering a cell gives);
         # the symbols come from the records' tables and ``task_tables`` = the task's
         # (next_state, reward) arrays; ``extent`` turns features back into positions.
@@ -239,6 +244,33 @@ class LockstepAgent:
                 self.pending_greedy += 1
         else:
             self.started_train -= 1
+
+    def schedule_state(self) -> dict:
+        """The episode schedule's counters, stored in checkpoints (a resumed run goes on)."""
+        return {'finished_train': self.finished_train, 'finished_greedy': self.finished_greedy,
+                'pending_greedy': self.pending_greedy}
+
+    def resume(self, schedule: dict) -> None:
+        """Continue the schedule a checkpoint stored (:meth:`schedule_state`): the episodes
+        finished then count, the rest of ``episodes`` follow; episodes under way when the
+        checkpoint was written are begun again."""
+        self.started_train = self.finished_train = int(schedule['finished_train'])
+        self.started_greedy = self.finished_greedy = int(schedule['finished_greedy'])
+        self.pending_greedy = int(schedule['pending_greedy'])
+        if self.learner.episodes != self.finished_train:
+            raise ValueError(f'the checkpoint counts {self.learner.episodes} training '
+                             f'episodes, its schedule {self.finished_train}')
+
+    def cut_by_peer(self, robot: RobotLockstep) -> bool:
+        """A peer of ``robot`` (its simulator or monitor) came back after dying: the episode
+        under way (or being reset) lost messages with it and is abandoned -- what it stored
+        stays, every stored step was aligned. True when one was under way: counted, and the
+        caller starts it again (:meth:`next_episode` hands out the same kind)."""
+        if robot.phase not in (Phase.RESETTING_MONITOR, Phase.RESETTING_SIM, Phase.RUNNING):
+            return False
+        self.peer_restarts += 1
+        self.restart(robot.greedy)
+        return True
 
     # -- one aligned step --------------------------------------------------------------------
 

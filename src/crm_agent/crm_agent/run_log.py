@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from pathlib import Path
 
 EPISODE_FIELDS = ('episode', 'robot', 'env_steps', 'updates', 'length', 'return', 'success',
@@ -41,6 +42,33 @@ def append_csv(path: Path, columns: tuple[str, ...]) -> tuple:
         writer.writeheader()
         handle.flush()
     return handle, writer
+
+
+def drop_rows_after(run_dir: str | Path, train_episodes: int, greedy_episodes: int) -> int:
+    """Resuming from a checkpoint: forget the rows of episodes after it (they are run again),
+    so ``episodes.csv`` and ``evaluations.csv`` tell the history the checkpoint continues.
+    Returns how many rows were dropped; each file is rewritten atomically."""
+    dropped = 0
+    for name, keep in (('episodes.csv', lambda r: int(r['episode']) <= (
+            greedy_episodes if r['greedy'] in ('1', 'True') else train_episodes)),
+            ('evaluations.csv', lambda r: int(r['episode']) <= train_episodes)):
+        path = Path(run_dir) / name
+        if not path.is_file():
+            continue
+        with path.open(newline='') as handle:
+            reader = csv.DictReader(handle)
+            columns, rows = reader.fieldnames, list(reader)
+        kept = [r for r in rows if keep(r)]
+        if len(kept) == len(rows) or columns is None:
+            continue
+        dropped += len(rows) - len(kept)
+        tmp = path.with_name(path.name + '.tmp')
+        with tmp.open('w', newline='') as handle:
+            writer = csv.DictWriter(handle, fieldnames=columns)
+            writer.writeheader()
+            writer.writerows(kept)
+        os.replace(tmp, path)
+    return dropped
 
 
 class RunLog:

@@ -140,7 +140,11 @@ class BagWriter:
                  max_bag_size: int = 0, max_bag_duration: float = 0.0,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, chunk_interval: float = 1.0,
                  custom_data: dict[str, str] | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic,
+                 continue_from: BagMetadata | None = None):
+        """``continue_from``: the metadata of the (intact or recovered) files already in
+        ``folder``; the bag then continues with a new split after them (a restarted
+        recorder), and ``metadata.yaml`` lists them all."""
         self.folder = Path(folder)
         if compression not in COMPRESSIONS:
             raise BagError(self.folder, f'compression {compression!r} is not one of '
@@ -148,7 +152,8 @@ class BagWriter:
         if max_bag_size < 0 or max_bag_duration < 0 or chunk_size <= 0:
             raise BagError(self.folder, 'max_bag_size, max_bag_duration must be >= 0 and '
                                         'chunk_size > 0')
-        if self.folder.exists() and (not self.folder.is_dir() or any(self.folder.iterdir())):
+        if continue_from is None and self.folder.exists() and (
+                not self.folder.is_dir() or any(self.folder.iterdir())):
             raise BagError(self.folder, 'output exists and is not an empty folder')
         self.folder.mkdir(parents=True, exist_ok=True)
         self.compression = compression
@@ -168,7 +173,18 @@ class BagWriter:
         self._file: _McapFile | None = None
         self._chunk_opened_at: float | None = None
         self.closed = False
+        if continue_from is not None:
+            self._continue(continue_from)
         self._open_file()
+
+    def _continue(self, metadata: BagMetadata) -> None:
+        self.files = list(metadata.files)
+        for t in metadata.topics:
+            self.topics[t.name] = TopicSpec(t.name, t.type, list(t.offered_qos_profiles),
+                                            t.type_description_hash)
+            self.counts[t.name] = t.message_count
+        if metadata.message_count:
+            self.start_ns, self.end_ns = metadata.starting_time_ns, metadata.end_time_ns
 
     @property
     def name(self) -> str:
@@ -179,7 +195,10 @@ class BagWriter:
         return self._file.path if self._file else None
 
     def _open_file(self) -> None:
-        path = self.folder / f'{self.name}_{len(self.files)}.mcap'
+        index = len(self.files)
+        while (self.folder / f'{self.name}_{index}.mcap').exists():  # a continued bag
+            index += 1
+        path = self.folder / f'{self.name}_{index}.mcap'
         self._file = _McapFile(path, self.compression, self.chunk_size)
         for topic in self.topics.values():
             self._file.add_topic(topic)

@@ -8,7 +8,9 @@ Parameters: ``output`` (bag folder; default ``bags/rosbag2_<date>-<time>``), ``t
 (string list, empty = all), ``exclude`` (regex), ``include_hidden`` (bool), ``max_bag_size``
 (bytes, 0 = no split), ``max_bag_duration`` (s, 0 = no split), ``compression`` (zstd|none),
 ``chunk_interval`` (s; an open chunk is written at least this often, bounding what SIGKILL
-loses), ``discovery_period`` (s), ``batch_period`` (s between takes of the pending messages).
+loses), ``discovery_period`` (s), ``batch_period`` (s between takes of the pending messages),
+``append`` (bool: a bag already in ``output`` is continued with a new split instead of being an
+error; the files a killed recorder left are recovered first).
 SIGINT/SIGTERM close the bag (summary and metadata.yaml).
 
 Messages are not delivered one callback at a time: the executor never waits on the recorder's
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import importlib
 import time
+from pathlib import Path
 
 import rclpy
 from rclpy.callback_groups import CallbackGroup
@@ -33,9 +36,12 @@ from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
+from sapientino_bag.bag_reader import mcap_files
 from sapientino_bag.errors import BagError
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
+from sapientino_bag.metadata import BagMetadata
 from sapientino_bag.qos_profile import QosProfile, adapt_request_to_offers
+from sapientino_bag.recover import recover_bag
 from sapientino_bag.topic_selection import TopicSelection, absolute
 
 QUEUE_DEPTH = 100
@@ -119,6 +125,7 @@ class RecorderNode(Node):
         self.declare_parameter('chunk_interval', 1.0)
         self.declare_parameter('discovery_period', 0.1)
         self.declare_parameter('batch_period', 0.05)
+        self.declare_parameter('append', False)
         param = self.get_parameter
         try:
             topics = list(param('topics').value or [])
@@ -131,7 +138,9 @@ class RecorderNode(Node):
         self.writer = BagWriter(output, compression=param('compression').value,
                                 max_bag_size=int(param('max_bag_size').value),
                                 max_bag_duration=float(param('max_bag_duration').value),
-                                chunk_interval=float(param('chunk_interval').value))
+                                chunk_interval=float(param('chunk_interval').value),
+                                continue_from=self.continued_bag(Path(output))
+                                if param('append').value else None)
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: set[str] = set()
         self.matched: dict[str, int] = {}
@@ -144,6 +153,19 @@ class RecorderNode(Node):
         self.batch_timer = self.create_timer(batch_period, self.take_and_write)
         self.get_logger().info(f'recording to {self.writer.folder}')
         self.discover()
+
+    def continued_bag(self, folder: Path) -> BagMetadata | None:
+        """``append``: the files a previous recorder left in ``folder`` (one killed mid-run
+        lacks its summary: recovered first, as ``bag recover`` does), or None if none."""
+        if not folder.is_dir() or not mcap_files(folder):
+            return None
+        metadata, recovered = recover_bag(folder)
+        for item in recovered:
+            self.get_logger().warn(f'{item.path}: recovered {item.messages} messages '
+                                   f'({item.problem}) left by the previous recorder')
+        self.get_logger().info(f'continuing {folder}: {len(metadata.files)} file(s), '
+                               f'{metadata.message_count} messages so far; new split follows')
+        return metadata
 
     def discover(self) -> None:
         """Subscribe to selected topics that have publishers; flush an old open chunk."""

@@ -61,6 +61,10 @@ class ManagedProcess:
     name: str
     popen: subprocess.Popen
     log_path: Path | None = None
+    argv: list[str] = field(default_factory=list)
+    env: dict[str, str] = field(default_factory=dict)
+    inherit_output: bool = False
+    restarts: int = 0          # how often :meth:`ProcessGroup.restart` brought it back
 
     def alive(self) -> bool:
         return self.popen.poll() is None
@@ -73,6 +77,8 @@ class ProcessGroup:
     env: dict[str, str] = field(default_factory=lambda: dict(os.environ))
     log_dir: Path | None = None
     processes: list[ManagedProcess] = field(default_factory=list)
+    #: Append to the children's logs (a resumed run keeps what the earlier one logged).
+    append_logs: bool = False
 
     def start(self, name: str, argv: list[str], extra_env: dict | None = None,
               inherit_output: bool = False) -> ManagedProcess:
@@ -80,12 +86,39 @@ class ProcessGroup:
         env.update(extra_env or {})
         env.setdefault('PYTHONUNBUFFERED', '1')
         log_path = None
+        if not inherit_output and self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            log_path = self.log_dir / f'{name}.log'
+        mode = 'ab' if self.append_logs else 'wb'
+        proc = ManagedProcess(name, self._spawn(argv, env, inherit_output, log_path, mode),
+                              log_path, list(argv), env, inherit_output)
+        self.processes.append(proc)
+        return proc
+
+    def restart(self, proc: ManagedProcess) -> ManagedProcess:
+        """Start a dead child again with the same command line and environment (what a
+        launch file's ``respawn`` does); its log continues after a marker line."""
+        if proc.alive():
+            raise RuntimeError(f'{proc.name} is still running (pid {proc.popen.pid})')
+        try:  # anything the dead child left in its process group
+            os.killpg(proc.popen.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        if proc.log_path is not None:
+            with open(proc.log_path, 'ab') as log:
+                log.write(f'\n--- {proc.name} exited with code {proc.popen.returncode}; '
+                          f'restarted ---\n'.encode())
+        proc.popen = self._spawn(proc.argv, proc.env, proc.inherit_output, proc.log_path, 'ab')
+        proc.restarts += 1
+        return proc
+
+    @staticmethod
+    def _spawn(argv: list[str], env: dict, inherit_output: bool, log_path: Path | None,
+               log_mode: str) -> subprocess.Popen:
         stdout = stderr = None
         if not inherit_output:
-            if self.log_dir is not None:
-                self.log_dir.mkdir(parents=True, exist_ok=True)
-                log_path = self.log_dir / f'{name}.log'
-                stdout = open(log_path, 'wb')  # noqa: SIM115 - closed with the process
+            if log_path is not None:
+                stdout = open(log_path, log_mode)  # noqa: SIM115 - closed with the process
                 stderr = subprocess.STDOUT
             else:
                 stdout = subprocess.DEVNULL
@@ -94,9 +127,7 @@ class ProcessGroup:
                                  stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
         if stdout not in (None, subprocess.DEVNULL):
             stdout.close()
-        proc = ManagedProcess(name, popen, log_path)
-        self.processes.append(proc)
-        return proc
+        return popen
 
     def start_node(self, name: str, package: str, executable: str, args: list[str] = (),
                    **kwargs) -> ManagedProcess:

@@ -28,6 +28,15 @@ from sapientino_launch.ros_domain import reserve_domain
 DEFAULT_MAP = 'map2_easy'
 #: The headless trainer's TrainerOptions.random_start_speed (a test keeps the two equal).
 RANDOM_START_SPEED = 0.0
+#: --respawn: a node that died more often than this stops the run (a crash loop is a bug).
+RESPAWN_LIMIT = 10
+#: --respawn: seconds between a death and the restart (as ros2 launch's respawn_delay).
+RESPAWN_DELAY_S = 1.0
+#: What ./run.sh was asked to do, in the run folder: what --resume starts again.
+LAUNCH_FILE = 'launch.json'
+#: --resume: the simulators' seeds move on by this much per resume (their random starts do not
+#: repeat the first episodes'; the learner's own generators continue from the checkpoint).
+RESUME_SEED_STRIDE = 1000
 
 
 @dataclass
@@ -79,6 +88,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help='output folder (default: runs/<date>_<time>_<map>)')
     parser.add_argument('--agent-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='extra agent_node parameter, repeatable (e.g. hidden:=128)')
+    parser.add_argument('--respawn', action='store_true',
+                        help='restart a sim, monitor or recorder node that dies, with the same '
+                             'parameters (the agent restarts the episode it cut; the recorder '
+                             'continues the bag in a new split); without it a dying node stops '
+                             'the run')
+    parser.add_argument('--resume', type=Path, default=None, metavar='RUN_DIR',
+                        help='continue the run in RUN_DIR (killed, interrupted or crashed) from '
+                             'its last checkpoint: the same map, task, robots and parameters '
+                             '(RUN_DIR/launch.json; other flags but --respawn are not used), '
+                             'the remaining episodes, the recording in a new split of the same '
+                             'bag; at most checkpoint_every episodes of work are lost')
+    parser.add_argument('--respawn-limit', type=int, default=RESPAWN_LIMIT, metavar='N',
+                        help='with --respawn: stop the run when one node has died more than N '
+                             'times (default: %(default)s)')
     return parser.parse_args(argv)
 
 
@@ -123,15 +146,52 @@ def robot_namespaces(count: int) -> list[str]:
     return [''] if count == 1 else [f'robot{i}' for i in range(1, count + 1)]
 
 
+def save_launch(layout: Layout, args: argparse.Namespace, task: str) -> Path:
+    """``launch.json``: the run's settings, so that ``--resume`` starts the same graph."""
+    stored = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
+              if k not in ('resume', 'respawn_limit')}
+    stored.update(task=task, bag=str(layout.bag_dir) if layout.bag_dir else None,
+                  run_dir=str(layout.run_dir))
+    path = layout.run_dir / LAUNCH_FILE
+    path.write_text(json.dumps(stored, indent=2, sort_keys=True) + '\n')
+    return path
+
+
+def resumed_args(cli: argparse.Namespace) -> tuple[argparse.Namespace, Path, Layout]:
+    """The stored settings of the run in ``cli.resume``, its last checkpoint and its layout."""
+    run_dir = cli.resume.resolve()
+    launch = run_dir / LAUNCH_FILE
+    if not launch.is_file():
+        raise SystemExit(f'./run.sh: --resume {cli.resume}: no {launch.name} there (not a '
+                         f'folder ./run.sh trained into)')
+    checkpoint = run_dir / 'checkpoints' / 'last.pt'
+    if not checkpoint.is_file():
+        raise SystemExit(f'./run.sh: --resume {cli.resume}: no checkpoint {checkpoint} yet (the '
+                         f'run stopped before its first one): start the run again instead')
+    try:
+        stored = json.loads(launch.read_text())
+        args = argparse.Namespace(**{**vars(parse_args([])), **stored})
+    except (ValueError, TypeError) as error:
+        raise SystemExit(f'./run.sh: --resume: {launch}: unreadable ({error})') from None
+    args.resumes = int(stored.get('resumes', 0)) + 1
+    args.respawn = bool(cli.respawn or stored.get('respawn'))
+    args.respawn_limit = cli.respawn_limit
+    args.resume = run_dir
+    bag = Path(stored['bag']) if stored.get('bag') else None
+    return args, checkpoint, Layout(run_dir, bag)
+
+
 def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
-                layout: Layout) -> None:
+                layout: Layout, checkpoint: Path | None = None) -> None:
+    """Every node of the run; ``checkpoint``: a resumed run's agent continues from it."""
     namespaces = robot_namespaces(args.robots)
+    seed = args.seed + RESUME_SEED_STRIDE * getattr(args, 'resumes', 0)
     for index, ns in enumerate(namespaces):
         suffix = f'_{ns}' if ns else ''
         ns_args = ['-r', f'__ns:=/{ns}'] if ns else []
         sim_params = write_params(layout.params_dir / f'sim{suffix}.yaml', {
             'map': args.map, 'mode': 'lockstep', 'random_start': bool(args.random_start),
-            'random_start_speed': float(args.random_start_speed), 'seed': args.seed + index})
+            'random_start_speed': float(args.random_start_speed), 'seed': seed + index})
         group.start_node(f'sim_node{suffix}', 'sapientino_sim', 'sim_node',
                          ['--ros-args', '--params-file', str(sim_params), *ns_args])
         mon_params = write_params(layout.params_dir / f'monitor{suffix}.yaml', {
@@ -139,8 +199,9 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
         group.start_node(f'monitor_node{suffix}', 'automaton_monitor', 'monitor_node',
                          ['--ros-args', '--params-file', str(mon_params), *ns_args])
     if layout.bag_dir is not None:
+        # append: a respawned recorder (or a resumed run) continues the bag in a new split.
         rec_params = write_params(layout.params_dir / 'recorder.yaml',
-                                  {'output': str(layout.bag_dir)})
+                                  {'output': str(layout.bag_dir), 'append': True})
         group.start_node('recorder_node', 'sapientino_bag', 'recorder_node',
                          ['--ros-args', '--params-file', str(rec_params)])
     agent = {
@@ -149,9 +210,27 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
         'robots': [ns for ns in namespaces if ns] or [''],
     }
     agent.update(parse_agent_params(args.agent_param))
+    if checkpoint is not None:
+        agent.update(checkpoint=str(checkpoint), resume=True)
     agent_params = write_params(layout.params_dir / 'agent.yaml', agent)
     group.start_node('agent_node', 'crm_agent', 'agent_node',
                      ['--ros-args', '--params-file', str(agent_params)], inherit_output=True)
+
+
+def respawn(group: ProcessGroup, dead: list, limit: int) -> bool:
+    """Restart every dead node (same command line); False when one died too often."""
+    if any(proc.restarts >= limit for proc in dead):
+        return False
+    time.sleep(RESPAWN_DELAY_S)
+    for proc in dead:
+        code = proc.popen.returncode
+        print(f'run.sh: {proc.name} died (exit code {code}); restarting it with the same '
+              f'parameters (restart {proc.restarts + 1} of at most {limit}). Last lines of '
+              f'{proc.log_path}:\n{tail(proc.log_path, 5)}', file=sys.stderr, flush=True)
+        group.restart(proc)
+        print(f'run.sh: {proc.name} restarted (pid {proc.popen.pid})', file=sys.stderr,
+              flush=True)
+    return True
 
 
 def print_summary(layout: Layout, wall_s: float) -> None:
@@ -175,6 +254,9 @@ def print_summary(layout: Layout, wall_s: float) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    checkpoint = None
+    if args.resume is not None:
+        args, checkpoint, layout = resumed_args(args)
     check_map(args.map)
     if Path(args.map).is_file():
         args.map = str(Path(args.map).resolve())  # the nodes may run from another directory
@@ -183,22 +265,28 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f'./run.sh: --random-start-speed must be a share in [0, 1], got '
                          f'{args.random_start_speed}')
     task = args.task or seed_task(args.map)
-    stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
-    map_label = Path(args.map).stem
-    run_dir = (args.run_dir or Path('runs') / f'{stamp}_{map_label}').resolve()
-    bag_dir = None if args.no_record else (args.bag_dir / f'{stamp}_{map_label}').resolve()
-    layout = Layout(run_dir, bag_dir)
+    if checkpoint is None:
+        stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
+        map_label = Path(args.map).stem
+        run_dir = (args.run_dir or Path('runs') / f'{stamp}_{map_label}').resolve()
+        bag_dir = None if args.no_record else (
+            Path(args.bag_dir) / f'{stamp}_{map_label}').resolve()
+        layout = Layout(run_dir, bag_dir)
     layout.run_dir.mkdir(parents=True, exist_ok=True)
+    save_launch(layout, args, task)
     for pkg, exe in (('sapientino_sim', 'sim_node'), ('automaton_monitor', 'monitor_node'),
                      ('crm_agent', 'agent_node'), ('sapientino_bag', 'recorder_node')):
         find_executable(pkg, exe)  # fail before starting anything if one is missing
 
     lease = reserve_domain()
-    group = ProcessGroup(log_dir=layout.log_dir)
+    group = ProcessGroup(log_dir=layout.log_dir, append_logs=checkpoint is not None)
     group.env.update(lease.env())
     print(f'run.sh: map {args.map}, task {task!r}, {args.episodes} episodes, seed {args.seed}, '
           f'CRM {"off" if args.no_crm else "on"}, {args.robots} robot(s), '
           f'ROS domain {lease.domain_id}; outputs in {layout.run_dir}', flush=True)
+    if checkpoint is not None:
+        print(f'run.sh: resuming from {checkpoint} (resume {args.resumes}); the recording '
+              f'continues in {layout.bag_dir}', flush=True)
 
     interrupted = False
 
@@ -211,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     status = 0
     try:
-        start_graph(group, args, task, layout)
+        start_graph(group, args, task, layout, checkpoint)
         agent = next(p for p in group.processes if p.name == 'agent_node')
         while not interrupted:
             if not agent.alive():
@@ -221,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
                     status = 1
                 break
             dead = [p for p in group.dead() if p is not agent]
-            if dead:
+            if dead and not (args.respawn and respawn(group, dead, args.respawn_limit)):
                 for proc in dead:
                     print(f'run.sh: {proc.name} died (exit code {proc.popen.returncode}); '
                           f'stopping the rest. Last lines of {proc.log_path}:\n'
