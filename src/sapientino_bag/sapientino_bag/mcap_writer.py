@@ -173,6 +173,10 @@ class BagWriter:
         self._file: _McapFile | None = None
         self._chunk_opened_at: float | None = None
         self.closed = False
+        #: The first write that failed (a full disk): from then on nothing more is written,
+        #: the files stay as they are (``bag recover`` rebuilds them), messages are counted.
+        self.failure: BagError | None = None
+        self.dropped = 0
         if continue_from is not None:
             self._continue(continue_from)
         self._open_file()
@@ -212,18 +216,26 @@ class BagWriter:
             topic.type_description_hash = type_description_hash(topic.type)
         self.topics[topic.name] = topic
         self.counts[topic.name] = 0
-        self._file.add_topic(topic)
+        if self.failure is None:
+            self._file.add_topic(topic)
 
     def write(self, topic: str, data: bytes, log_time_ns: int,
               publish_time_ns: int | None = None, sequence: int = 0) -> None:
         """Append one serialized message; ``publish_time_ns`` defaults to ``log_time_ns``."""
         if topic not in self.topics:
             raise BagError(self.folder, f'write to unknown topic {topic!r} (add_topic first)')
-        self._maybe_split(log_time_ns)
-        size_before = self._file.stream.size
-        self._file.write(topic, bytes(data), int(log_time_ns),
-                         int(log_time_ns if publish_time_ns is None else publish_time_ns),
-                         int(sequence) & 0xFFFFFFFF)
+        if self.failure is not None:
+            self.dropped += 1
+            raise self.failure
+        try:
+            self._maybe_split(log_time_ns)
+            size_before = self._file.stream.size
+            self._file.write(topic, bytes(data), int(log_time_ns),
+                             int(log_time_ns if publish_time_ns is None else publish_time_ns),
+                             int(sequence) & 0xFFFFFFFF)
+        except OSError as error:
+            self.dropped += 1
+            self._fail(error)
         self.counts[topic] += 1
         self.start_ns = log_time_ns if self.start_ns is None else min(self.start_ns, log_time_ns)
         self.end_ns = max(self.end_ns, log_time_ns)
@@ -235,10 +247,26 @@ class BagWriter:
 
     def poll(self) -> None:
         """Close the open chunk if it is older than ``chunk_interval`` (call it periodically)."""
-        if self._chunk_opened_at is not None and \
+        if self.failure is None and self._chunk_opened_at is not None and \
                 self.clock() - self._chunk_opened_at >= self.chunk_interval:
-            self._file.writer.flush()
             self._chunk_opened_at = None
+            try:
+                self._file.writer.flush()
+            except OSError as error:   # the next write raises it (poll runs on timers)
+                try:
+                    self._fail(error)
+                except BagError:
+                    pass
+
+    def _fail(self, error: OSError) -> None:
+        """Stop writing after an OS error (ENOSPC: the disk is full) and raise a BagError that
+        names the bag, the file and what to do; the partly written file is left for
+        ``bag recover``, which keeps every complete chunk."""
+        self.failure = BagError(self.folder, (
+            f'cannot write {self._file.path.name}: {error.strerror or error}; recording '
+            f'stopped. The complete chunks written before stay: recover them with '
+            f'`bag recover {self.folder}` once there is space'))
+        raise self.failure from error
 
     def _maybe_split(self, log_time_ns: int) -> None:
         f = self._file
@@ -275,7 +303,20 @@ class BagWriter:
         """Finish the open file (summary, footer) and write ``metadata.yaml``."""
         if self.closed:
             return self.metadata()
-        self._close_file()
+        if self.failure is not None:   # finishing would write more: leave it to bag recover
+            self._file.stream.close()
+            self._file = None
+            self.closed = True
+            raise self.failure
+        try:
+            self._close_file()
+        except OSError as error:
+            self.closed = True
+            try:
+                self._fail(error)
+            finally:
+                self._file.stream.close()
+                self._file = None
         self._file = None
         self.closed = True
         metadata = self.metadata()

@@ -238,18 +238,29 @@ class RecorderNode(Node):
             self.writer.write(topic, data, log_time, info.get('source_timestamp') or log_time,
                               info.get('publication_sequence_number') or 0)
         except (OSError, BagError) as exc:
-            # A full disk must not kill the node; say so at most every 5 s.
-            if time.monotonic() - self._last_write_error > 5.0:
-                self._last_write_error = time.monotonic()
-                self.get_logger().error(f'cannot write {topic} to the bag: {exc}')
+            # A full disk must not kill the node (nor the training): say what happened once,
+            # then how much is not recorded, at most every 30 s.
+            now = time.monotonic()
+            if not self._last_write_error:
+                self.get_logger().error(f'{exc} (while writing {topic}); the other nodes go on')
+                self._last_write_error = now
+            elif now - self._last_write_error > 30.0:
+                self._last_write_error = now
+                self.get_logger().error(f'{self.writer.folder}: recording stopped, '
+                                        f'{self.writer.dropped} messages not recorded')
 
     def close(self) -> None:
         try:
             self.take_and_write()   # what arrived since the last batch
         except Exception as exc:    # after shutdown the middleware may refuse; keep the rest
             print(f'[recorder] last messages not taken: {exc!r}', flush=True)
-        metadata = self.writer.close()
         # print, not the ROS logger: after SIGINT the context (and /rosout) is already gone
+        try:
+            metadata = self.writer.close()
+        except BagError as exc:
+            print(f'[recorder] bag left incomplete: {exc} ({self.writer.dropped} messages not '
+                  f'recorded)', flush=True)
+            return
         print(f'[recorder] bag closed: {self.writer.folder} ({metadata.message_count} '
               f'messages, {len(metadata.files)} file(s))', flush=True)
 
