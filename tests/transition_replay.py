@@ -111,3 +111,13 @@ def check_against_stream(task, rows: list[dict], steps: list[tuple[np.ndarray, s
         check_episode(task, episode, [e for _, e in steps[i:i + n]], list(features[i:i + n]),
                       decision, max_episode_steps, may_be_cut=True)
     return cut
+
+
+def check_chained(rows: list[dict]) -> None:
+    """Within each episode, step k+1 starts where step k ended (observation and DFA state):
+    a stale or doubled odometry message would break the chain."""
+    for episode in episodes_of(rows):
+        for k, (row, nxt) in enumerate(zip(episode, episode[1:]), start=1):
+            assert int(row['step']) == k and int(nxt['step']) == k + 1
+            np.testing.assert_allclose(floats(nxt['obs']), floats(row['next_obs']), atol=1e-6)
+            assert int(nxt['dfa_state']) == int(row['next_dfa_state'])

@@ -62,6 +62,9 @@ REALTIME_ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFO
 WARN_PERIOD_S = 5.0
 #: After a peer came back, its episode restarts this much later (and once its services are up).
 PEER_RETURN_GRACE_S = 1.0
+#: After a step timed out (a lost link), the simulator reset waits this long once the monitor
+#: answers: Fast DDS repairs reliable samples after a heartbeat (3 s by default).
+STALE_STEP_DRAIN_S = 4.0
 MODES = ('train', 'eval')
 # realtime_steps values other than a running episode's tick count
 RT_RESETTING = -2   # dfa/reset (and the robot's reset) requested, not answered yet: hold still
@@ -167,6 +170,8 @@ class AgentNode(Node):
         self.peers = PeerReturns()        # latched announcements: tells a restarted peer
         self.reset_waiting: set[str] = set()   # robots whose reset waits for their services
         self.reset_not_before: dict[str, float] = {}   # monotonic time, after a peer returned
+        self.drain_after_timeout: set[str] = set()     # restarted by the watchdog
+        self.drain_pending: dict[str, tuple[int, int, float]] = {}  # episode, generation, until
         self._transition_file = None
 
         self.robots = {name: RobotLockstep(name) for name in self.robot_names}
@@ -486,7 +491,20 @@ class AgentNode(Node):
                                     f'retrying', throttle_duration_sec=WARN_PERIOD_S)
             self._reset(name, robot.greedy)
             return
-        robot.monitor_reset_done(episode)
+        if name in self.drain_after_timeout:
+            # The monitor answered, so the link is back; the command the stuck step was
+            # waiting on may still be in flight to the simulator (reliable DDS repairs after
+            # a heartbeat). Its step must land before the reset, and be dropped: odometry
+            # counts only from the simulator reset request on.
+            self.drain_after_timeout.discard(name)
+            until = time.monotonic() + STALE_STEP_DRAIN_S
+            self.progress_at[name] = until
+            self.drain_pending[name] = (episode, generation, until)
+            return
+        self._send_sim_reset(name, episode, generation)
+
+    def _send_sim_reset(self, name: str, episode: int, generation: int) -> None:
+        self.robots[name].monitor_reset_done(episode)
         future = self.reset_clients[name].call_async(Trigger.Request())
         future.add_done_callback(lambda f, n=name: self.on_sim_reset(n, f, generation))
 
@@ -627,6 +645,12 @@ class AgentNode(Node):
         if self.agent is None or not self.p['lockstep']:
             return
         now = time.monotonic()
+        for name, (episode, generation, until) in list(self.drain_pending.items()):
+            if generation != self.robots[name].reset_generation:
+                del self.drain_pending[name]
+            elif now >= until:
+                del self.drain_pending[name]
+                self._send_sim_reset(name, episode, generation)
         for name in list(self.reset_waiting):
             robot = self.robots[name]
             if robot.phase == Phase.RESETTING_MONITOR:
@@ -642,6 +666,7 @@ class AgentNode(Node):
                     f'robot {name!r}: nothing for {self.p["step_timeout"]:.0f} s while waiting '
                     f'for {robot.waiting_for}; restarting the episode')
                 self.agent.restart(robot.greedy)
+                self.drain_after_timeout.add(name)
                 self.start_episode(name)
 
     def _check_all_done(self) -> None:
