@@ -4,7 +4,10 @@ Starts ``sim_node`` (lockstep), ``monitor_node`` and ``recorder_node`` for each 
 one ``agent_node`` on an isolated ROS domain, shows the agent's progress, and at the end prints a
 summary (episodes, success rate, mean greedy steps, wall time) with the checkpoint, learning curve
 and bag paths. Ctrl-C stops every child cleanly (the agent saves its checkpoint first); if a node
-dies, this says which and stops the rest.
+dies, this says which and stops the rest -- or, with ``--respawn``, starts it again with the same
+command line (the agent restarts the episode it cut, the recorder continues the bag in a new
+split). ``--resume RUN_DIR`` starts a stopped or killed run again from its last checkpoint, with
+the settings it stored in ``RUN_DIR/launch.json``. docs/sapientino_launch.md.
 
 No rclpy here: nodes talk to each other, the launcher only manages processes.
 """
