@@ -172,3 +172,26 @@ def test_a_full_disk_stops_the_bag_with_a_named_error_and_leaves_it_recoverable(
     recovered = [m.log_time - T0 for m in BagReader(folder).messages()]
     assert 0 < len(recovered) <= written and recovered == list(range(len(recovered)))
     assert metadata.message_count == len(recovered)
+
+
+def test_resets_wait_for_a_returned_peer_and_drain_after_a_timeout():
+    from crm_agent.reset_gate import ResetGate
+
+    gate = ResetGate(grace_s=1.0, drain_s=4.0)
+    assert gate.may_reset('r1', 0.0, services_ready=True)
+    assert gate.monitor_answered('r1', episode=3, generation=1, now=0.0) is None  # no fault
+    gate.peer_returned('r1', now=10.0)
+    assert not gate.may_reset('r1', 10.5, services_ready=True)      # grace
+    assert not gate.may_reset('r1', 11.5, services_ready=False)     # services not back
+    assert gate.waiting == {'r1'}
+    assert gate.may_reset('r1', 11.5, services_ready=True) and not gate.waiting
+    gate.step_timed_out('r2')
+    assert gate.monitor_answered('r2', episode=7, generation=5, now=20.0) == 24.0
+    assert gate.due_sim_resets(23.9, {'r2': 5}) == []
+    ((robot, held),) = gate.due_sim_resets(24.0, {'r2': 5})
+    assert robot == 'r2' and (held.episode, held.generation) == (7, 5)
+    assert gate.due_sim_resets(30.0, {'r2': 5}) == []                # handed out once
+    gate.step_timed_out('r2')
+    gate.monitor_answered('r2', episode=8, generation=6, now=40.0)
+    assert gate.due_sim_resets(50.0, {'r2': 7}) == [] and not gate.pending  # superseded
+    assert gate.monitor_answered('r2', episode=9, generation=7, now=50.0) is None  # drained once

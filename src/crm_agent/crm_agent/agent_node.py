@@ -39,6 +39,7 @@ from crm_agent.lockstep import (TRANSITION_FIELDS, Act, EpisodeOver, LockstepAge
                                 Phase, RobotLockstep)
 from crm_agent.peer_return import Announcement, PeerReturns, map_key
 from crm_agent.realtime import LatestOdometry
+from crm_agent.reset_gate import PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S, ResetGate
 from crm_agent.run_log import RunLog, append_csv, drop_rows_after
 from crm_agent.twist import action_to_twist
 
@@ -60,11 +61,6 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 # drivers) and reliable ones; a lost message only means acting on the previous one.
 REALTIME_ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 WARN_PERIOD_S = 5.0
-#: After a peer came back, its episode restarts this much later (and once its services are up).
-PEER_RETURN_GRACE_S = 1.0
-#: After a step timed out (a lost link), the simulator reset waits this long once the monitor
-#: answers: Fast DDS repairs reliable samples after a heartbeat (3 s by default).
-STALE_STEP_DRAIN_S = 4.0
 MODES = ('train', 'eval')
 # realtime_steps values other than a running episode's tick count
 RT_RESETTING = -2   # dfa/reset (and the robot's reset) requested, not answered yet: hold still
@@ -168,10 +164,7 @@ class AgentNode(Node):
         self.train_success: list[float] = []
         self.aborted = 0
         self.peers = PeerReturns()        # latched announcements: tells a restarted peer
-        self.reset_waiting: set[str] = set()   # robots whose reset waits for their services
-        self.reset_not_before: dict[str, float] = {}   # monotonic time, after a peer returned
-        self.drain_after_timeout: set[str] = set()     # restarted by the watchdog
-        self.drain_pending: dict[str, tuple[int, int, float]] = {}  # episode, generation, until
+        self.reset_gate = ResetGate(PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S)
         self._transition_file = None
 
         self.robots = {name: RobotLockstep(name) for name in self.robot_names}
@@ -321,9 +314,7 @@ class AgentNode(Node):
                 f'robot {robot!r}: {_topic(robot, topic)} announced again, unchanged: the '
                 f'{peer} restarted; restarting the episode it cut '
                 f'({self.agent.peer_restarts} so far)')
-            # The returned node matches its other peers (simulator <-> monitor) by discovery,
-            # which the agent cannot see: a step 0 published before that would be lost.
-            self.reset_not_before[robot] = time.monotonic() + PEER_RETURN_GRACE_S
+            self.reset_gate.peer_returned(robot, time.monotonic())
             self.start_episode(robot)
 
     def _peer_changed(self, robot: str, topic: str, what: str) -> None:
@@ -467,14 +458,10 @@ class AgentNode(Node):
 
     def _send_reset(self, name: str) -> None:
         robot = self.robots[name]
-        if time.monotonic() < self.reset_not_before.get(name, 0.0) or not (
-                self.dfa_reset_clients[name].service_is_ready()
-                and self.reset_clients[name].service_is_ready()):
-            # A restarted peer: its services are not discovered yet (a request now would be
-            # lost); the watchdog sends the reset once they are.
-            self.reset_waiting.add(name)
-            return
-        self.reset_waiting.discard(name)
+        ready = (self.dfa_reset_clients[name].service_is_ready()
+                 and self.reset_clients[name].service_is_ready())
+        if not self.reset_gate.may_reset(name, time.monotonic(), ready):
+            return   # crm_agent.reset_gate: the watchdog asks again
         future = self.dfa_reset_clients[name].call_async(Trigger.Request())
         generation = robot.reset_generation
         future.add_done_callback(lambda f, n=name: self.on_dfa_reset(n, f, generation))
@@ -491,15 +478,10 @@ class AgentNode(Node):
                                     f'retrying', throttle_duration_sec=WARN_PERIOD_S)
             self._reset(name, robot.greedy)
             return
-        if name in self.drain_after_timeout:
-            # The monitor answered, so the link is back; the command the stuck step was
-            # waiting on may still be in flight to the simulator (reliable DDS repairs after
-            # a heartbeat). Its step must land before the reset, and be dropped: odometry
-            # counts only from the simulator reset request on.
-            self.drain_after_timeout.discard(name)
-            until = time.monotonic() + STALE_STEP_DRAIN_S
-            self.progress_at[name] = until
-            self.drain_pending[name] = (episode, generation, until)
+        held_until = self.reset_gate.monitor_answered(name, episode, generation,
+                                                      time.monotonic())
+        if held_until is not None:   # after a step timeout: drain (crm_agent.reset_gate)
+            self.progress_at[name] = held_until
             return
         self._send_sim_reset(name, episode, generation)
 
@@ -645,18 +627,14 @@ class AgentNode(Node):
         if self.agent is None or not self.p['lockstep']:
             return
         now = time.monotonic()
-        for name, (episode, generation, until) in list(self.drain_pending.items()):
-            if generation != self.robots[name].reset_generation:
-                del self.drain_pending[name]
-            elif now >= until:
-                del self.drain_pending[name]
-                self._send_sim_reset(name, episode, generation)
-        for name in list(self.reset_waiting):
-            robot = self.robots[name]
-            if robot.phase == Phase.RESETTING_MONITOR:
+        generations = {name: r.reset_generation for name, r in self.robots.items()}
+        for name, held in self.reset_gate.due_sim_resets(now, generations):
+            self._send_sim_reset(name, held.episode, held.generation)
+        for name in list(self.reset_gate.waiting):
+            if self.robots[name].phase == Phase.RESETTING_MONITOR:
                 self._send_reset(name)
             else:
-                self.reset_waiting.discard(name)
+                self.reset_gate.waiting.discard(name)
         for name, robot in self.robots.items():
             if robot.phase in (Phase.IDLE, Phase.OVER):
                 continue
@@ -666,7 +644,7 @@ class AgentNode(Node):
                     f'robot {name!r}: nothing for {self.p["step_timeout"]:.0f} s while waiting '
                     f'for {robot.waiting_for}; restarting the episode')
                 self.agent.restart(robot.greedy)
-                self.drain_after_timeout.add(name)
+                self.reset_gate.step_timed_out(name)
                 self.start_episode(name)
 
     def _check_all_done(self) -> None:
