@@ -6,7 +6,8 @@ other ``agent_node``; they discover each other only through ``ROS_STATIC_PEERS``
 the data through /dev/shm across the namespaces, and the veth would see no packet -- its
 counters are checked). Then the link is cut for 5 s (``ip link set ... down``; the sch_netem
 qdisc does not work here): the stuck lockstep episodes restart after ``step_timeout`` and the
-training goes on to its end. Skipped with the reason where namespaces cannot be made.
+training goes on to its end; in real-time evaluation the agent holds still while its odometry
+is stale and drives on afterwards. Skipped with the reason where namespaces cannot be made.
 """
 
 from __future__ import annotations
@@ -149,3 +150,57 @@ def test_training_across_two_hosts_survives_a_cut_link(tmp_path, two_hosts):
     assert {r['robot'] for r in rows} == set(ROBOTS)
     assert len(rows) == summary['env_steps']
     check_chained(rows)
+
+
+def test_realtime_control_holds_still_while_the_link_is_cut_and_resumes(tmp_path, two_hosts):
+    """Real-time eval across the namespaces: during the cut the agent's odometry goes stale
+    and it holds still (zero Twist, logged); after it, it acts again and ends its episode,
+    whose length counts only the ticks it acted on."""
+    from test_realtime_eval import scripted_checkpoint
+
+    from crm_agent.twist import Action
+
+    robots_host, agent_host = two_hosts['robots'], two_hosts['agent']
+    checkpoint = scripted_checkpoint(tmp_path / 'scripted.pt', {0: Action.LEFT, 1: Action.LEFT})
+    lease = reserve_domain()
+    group = ProcessGroup(log_dir=tmp_path / 'logs')
+    group.env.update(lease.env())
+    group.env.update({'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4',
+                      'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    run_dir, params_dir = tmp_path / 'run', tmp_path / 'params'
+    ticks = 150   # control ticks with fresh odometry (0.1 s each): 15 s of acting
+    try:
+        start_in(group, robots_host, agent_host, 'sim_robot1', 'sapientino_sim', 'sim_node',
+                 {'map': 'map2_easy', 'mode': 'realtime', 'rate': 10.0}, params_dir, 'robot1')
+        start_in(group, robots_host, agent_host, 'monitor_robot1', 'automaton_monitor',
+                 'monitor_node', {'task': 'blue,green', 'mode': 'realtime'}, params_dir,
+                 'robot1')
+        agent = start_in(group, agent_host, robots_host, 'agent_node', 'crm_agent',
+                         'agent_node', {
+                             'mode': 'eval', 'lockstep': False, 'checkpoint': str(checkpoint),
+                             'robots': ['robot1'], 'episodes': 1, 'max_episode_steps': ticks,
+                             'control_period': 0.1, 'odom_timeout': 0.5,
+                             'run_dir': str(run_dir)}, params_dir)
+        wait_for(lambda: 'starting 1 eval episodes' in agent.log_path.read_text(
+            errors='replace') or not agent.alive(), 120, 'the agent to start', group)
+        # Acting: odometry and commands flow over the veth (10 Hz each way).
+        flowing = packets(robots_host[0], robots_host[1]) + 40
+        wait_for(lambda: packets(robots_host[0], robots_host[1]) > flowing
+                 or not agent.alive(), 60, 'odometry and commands over the veth', group)
+        assert agent.alive(), tail(agent.log_path, 40)
+        started_log = agent.log_path.read_text(errors='replace')
+        ip('-n', robots_host[0], 'link', 'set', robots_host[1], 'down')
+        time.sleep(5.0)                      # the outage itself, not a wait for something
+        during = agent.log_path.read_text(errors='replace')[len(started_log):]
+        ip('-n', robots_host[0], 'link', 'set', robots_host[1], 'up')
+        wait_for(lambda: not agent.alive(), 120, 'the episode to end after the cut', group)
+        log = agent.log_path.read_text(errors='replace')
+        assert agent.popen.returncode == 0, log[-3000:]
+    finally:
+        group.stop()
+        lease.release()
+    assert "robot 'robot1': no fresh odometry (or DFA state): holding still" in during, during
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    assert summary['greedy_episodes'] == 1 and summary['mean_greedy_steps'] == ticks
+    assert summary['interrupted'] is False
+    assert summary['wall_time_s'] > ticks * 0.1 + 4.0   # the outage did not count as ticks
