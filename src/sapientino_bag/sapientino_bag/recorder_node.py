@@ -10,7 +10,9 @@ Parameters: ``output`` (bag folder; default ``bags/rosbag2_<date>-<time>``), ``t
 (bool: start every split file with the last message of each latched topic), ``compression``
 (zstd|none),
 ``chunk_interval`` (s; an open chunk is written at least this often, bounding what SIGKILL
-loses), ``discovery_period`` (s), ``batch_period`` (s between takes of the pending messages).
+loses), ``discovery_period`` (s), ``batch_period`` (s between takes of the pending messages),
+``append`` (bool: a bag already in ``output`` is continued with a new split instead of being an
+error; the files a killed recorder left are recovered first).
 SIGINT/SIGTERM close the bag (summary and metadata.yaml).
 
 The recorder also keeps the ``bag episodes`` table of what it records (``dfa/step`` and
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import importlib
 import time
+from pathlib import Path
 
 import rclpy
 from rclpy.callback_groups import CallbackGroup
@@ -41,11 +44,14 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray, String
 
+from sapientino_bag.bag_reader import mcap_files
 from sapientino_bag.episode_index import RECORD_NAME, to_record
 from sapientino_bag.episodes import COLOUR_TOPIC, STEP_TOPIC, EpisodeTable
 from sapientino_bag.errors import BagError
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
+from sapientino_bag.metadata import BagMetadata
 from sapientino_bag.qos_profile import QosProfile, adapt_request_to_offers
+from sapientino_bag.recover import recover_bag
 from sapientino_bag.topic_selection import TopicSelection, absolute
 
 QUEUE_DEPTH = 100
@@ -133,6 +139,7 @@ class RecorderNode(Node):
         self.declare_parameter('chunk_interval', 1.0)
         self.declare_parameter('discovery_period', 0.1)
         self.declare_parameter('batch_period', 0.05)
+        self.declare_parameter('append', False)
         param = self.get_parameter
         try:
             topics = list(param('topics').value or [])
@@ -150,7 +157,9 @@ class RecorderNode(Node):
                                 repeat_transient_local=bool(
                                     param('repeat_transient_local').value),
                                 chunk_interval=float(param('chunk_interval').value),
-                                file_metadata=self.episode_record)
+                                file_metadata=self.episode_record,
+                                continue_from=self.continued_bag(Path(output))
+                                if param('append').value else None)
         self.subscriptions_by_topic: dict[str, object] = {}
         self.skipped: set[str] = set()
         self.matched: dict[str, int] = {}
@@ -167,6 +176,19 @@ class RecorderNode(Node):
     def episode_record(self) -> dict[str, dict[str, str]]:
         """MCAP metadata for the file being closed: the episode table so far."""
         return {RECORD_NAME: to_record(self.episodes.episodes())}
+
+    def continued_bag(self, folder: Path) -> BagMetadata | None:
+        """``append``: the files a previous recorder left in ``folder`` (one killed mid-run
+        lacks its summary: recovered first, as ``bag recover`` does), or None if none."""
+        if not folder.is_dir() or not mcap_files(folder):
+            return None
+        metadata, recovered = recover_bag(folder)
+        for item in recovered:
+            self.get_logger().warn(f'{item.path}: recovered {item.messages} messages '
+                                   f'({item.problem}) left by the previous recorder')
+        self.get_logger().info(f'continuing {folder}: {len(metadata.files)} file(s), '
+                               f'{metadata.message_count} messages so far; new split follows')
+        return metadata
 
     def discover(self) -> None:
         """Subscribe to selected topics that have publishers; flush an old open chunk."""
@@ -249,18 +271,29 @@ class RecorderNode(Node):
             self.writer.write(topic, data, log_time, info.get('source_timestamp') or log_time,
                               info.get('publication_sequence_number') or 0)
         except (OSError, BagError) as exc:
-            # A full disk must not kill the node; say so at most every 5 s.
-            if time.monotonic() - self._last_write_error > 5.0:
-                self._last_write_error = time.monotonic()
-                self.get_logger().error(f'cannot write {topic} to the bag: {exc}')
+            # A full disk must not kill the node (nor the training): say what happened once,
+            # then how much is not recorded, at most every 30 s.
+            now = time.monotonic()
+            if not self._last_write_error:
+                self.get_logger().error(f'{exc} (while writing {topic}); the other nodes go on')
+                self._last_write_error = now
+            elif now - self._last_write_error > 30.0:
+                self._last_write_error = now
+                self.get_logger().error(f'{self.writer.folder}: recording stopped, '
+                                        f'{self.writer.dropped} messages not recorded')
 
     def close(self) -> None:
         try:
             self.take_and_write()   # what arrived since the last batch
         except Exception as exc:    # after shutdown the middleware may refuse; keep the rest
             print(f'[recorder] last messages not taken: {exc!r}', flush=True)
-        metadata = self.writer.close()
         # print, not the ROS logger: after SIGINT the context (and /rosout) is already gone
+        try:
+            metadata = self.writer.close()
+        except BagError as exc:
+            print(f'[recorder] bag left incomplete: {exc} ({self.writer.dropped} messages not '
+                  f'recorded)', flush=True)
+            return
         print(f'[recorder] bag closed: {self.writer.folder} ({metadata.message_count} '
               f'messages, {len(metadata.files)} file(s))', flush=True)
 
