@@ -40,6 +40,9 @@ class AgentOptions(RunOptions):
     """output folder: checkpoints/, episodes.csv, summary.json, ..."""
     checkpoint: str = ''
     """checkpoint to resume training from or to evaluate"""
+    resume: bool = False
+    """with checkpoint: continue that run (its episode schedule; run_dir keeps the history up
+    to the checkpoint) instead of training `episodes` more from its weights"""
     eval_every: int = 10
     """greedy evaluation episodes after every this many training episodes"""
     eval_episodes: int = 1
@@ -117,6 +120,8 @@ class AgentOptions(RunOptions):
         p['robots'] = list(p['robots'])
         if p['mode'] == 'train' and not p['lockstep']:
             raise ConfigError("mode 'train' needs lockstep:=true (real-time mode only drives)")
+        if p['resume'] and not (p['checkpoint'] and p['mode'] == 'train'):
+            raise ConfigError("parameter 'resume' needs mode 'train' and a 'checkpoint'")
         if p['episodes'] < 1 or p['max_episode_steps'] < 1:
             raise ConfigError("parameters 'episodes' and 'max_episode_steps' must be >= 1")
         options = cls(**p)

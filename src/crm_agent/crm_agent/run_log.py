@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from pathlib import Path
 
 EPISODE_FIELDS = ('episode', 'robot', 'env_steps', 'updates', 'length', 'return', 'success',
@@ -20,8 +21,62 @@ EVALUATION_FIELDS = ('episode', 'env_steps', 'updates', 'success_rate', 'random_
                      'fixed_start_length', 'episodes', 'solved', 'wall_s')
 
 
+class RunLogError(ValueError):
+    """A run folder's CSV whose header is not the one this version writes (names the file)."""
+
+
+def append_csv(path: Path, columns: tuple[str, ...]) -> tuple:
+    """Open ``path`` for appending rows of ``columns``: (handle, csv.DictWriter).
+
+    A new or empty file gets the header; an existing one keeps its rows (a run resumed into
+    the same folder continues the history) and must carry the same header.
+    """
+    path = Path(path)
+    existing = path.read_text().splitlines()[:1] if path.is_file() else []
+    if existing and existing[0].strip() and next(csv.reader(existing)) != list(columns):
+        raise RunLogError(f'{path}: header {existing[0]!r} is not {",".join(columns)!r}; '
+                          f'cannot append to it (move it away or pick another run folder)')
+    handle = path.open('a', newline='')
+    writer = csv.DictWriter(handle, fieldnames=columns, extrasaction='ignore')
+    if not existing or not existing[0].strip():
+        writer.writeheader()
+        handle.flush()
+    return handle, writer
+
+
+def drop_rows_after(run_dir: str | Path, train_episodes: int, greedy_episodes: int) -> int:
+    """Resuming from a checkpoint: forget the rows of episodes after it (they are run again),
+    so ``episodes.csv`` and ``evaluations.csv`` tell the history the checkpoint continues.
+    Returns how many rows were dropped; each file is rewritten atomically."""
+    dropped = 0
+    for name, keep in (('episodes.csv', lambda r: int(r['episode']) <= (
+            greedy_episodes if r['greedy'] in ('1', 'True') else train_episodes)),
+            ('evaluations.csv', lambda r: int(r['episode']) <= train_episodes)):
+        path = Path(run_dir) / name
+        if not path.is_file():
+            continue
+        with path.open(newline='') as handle:
+            reader = csv.DictReader(handle)
+            columns, rows = reader.fieldnames, list(reader)
+        kept = [r for r in rows if keep(r)]
+        if len(kept) == len(rows) or columns is None:
+            continue
+        dropped += len(rows) - len(kept)
+        tmp = path.with_name(path.name + '.tmp')
+        with tmp.open('w', newline='') as handle:
+            writer = csv.DictWriter(handle, fieldnames=columns)
+            writer.writeheader()
+            writer.writerows(kept)
+        os.replace(tmp, path)
+    return dropped
+
+
 class RunLog:
-    """Append-only run outputs under ``run_dir`` (nothing is written when it is None)."""
+    """Append-only run outputs under ``run_dir`` (nothing is written when it is None).
+
+    Opening a folder that already holds ``episodes.csv`` / ``evaluations.csv`` appends to them
+    (a resumed run keeps its history); ``summary.json`` is rewritten at the end.
+    """
 
     def __init__(self, run_dir: str | Path | None, tensorboard: bool = True) -> None:
         self.run_dir = Path(run_dir) if run_dir else None
@@ -32,10 +87,7 @@ class RunLog:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         for name, columns in (('episodes.csv', EPISODE_FIELDS),
                               ('evaluations.csv', EVALUATION_FIELDS)):
-            handle = (self.run_dir / name).open('w', newline='')
-            writer = csv.DictWriter(handle, fieldnames=columns, extrasaction='ignore')
-            writer.writeheader()
-            self._files[name] = (handle, writer)
+            self._files[name] = append_csv(self.run_dir / name, columns)
         if tensorboard:
             try:
                 from torch.utils.tensorboard import SummaryWriter
