@@ -25,15 +25,17 @@ import torch
 
 from crm_agent.agent_options import AgentOptions, ConfigError, dynamics_defaults
 from crm_agent.agent_setup import (agent_summary, build_agent, gamma_warning,
-                                   odometry_from_message, parse_description, task_key)
-from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+                                   odometry_from_message, parse_description)
+from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, task_key
 from crm_agent.dqn import DQNConfig
 from crm_agent.features import Extent
 from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
 from crm_agent.lookahead import walls_from_occupancy
 from crm_agent.options import parameter_table
+from crm_agent.peer_return import Announcement, PeerReturns, map_key
 from crm_agent.realtime import Drive, EpisodeEnd, LatestOdometry
 from crm_agent.realtime_learning import TickClock
+from crm_agent.reset_gate import PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S, ResetGate
 from crm_agent.run_report import episode_row, evaluation_row_from_greedy
 from crm_agent.twist import action_to_twist
 from sapientino_contract.dfa_step import decode_dfa_step
@@ -97,6 +99,8 @@ class AgentNode(Node):
         self.map_seen = False                      # a map message arrived (usable or not)
         self.map_model = self.learner = self.agent = self.realtime = self.report = None
         self.done, self.exit_code, self.aborted, self.start_env_steps = False, 0, 0, 0
+        self.peers = PeerReturns()        # latched announcements: tells a restarted peer
+        self.reset_gate = ResetGate(PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S)
         self._transition_file = None
         self.robots = {name: RobotLockstep(name) for name in self.robot_names}
         self.progress_at = {name: time.monotonic() for name in self.robot_names}
@@ -148,6 +152,11 @@ class AgentNode(Node):
         except ValueError as error:
             self._warn(f'{_topic(robot, "dfa/description")}: {error}', error=True)
             return
+        announcement = self.peers.announced(robot, 'task', task_key(description))
+        if announcement is not Announcement.FIRST:
+            self._peer_announced(robot, 'dfa/description', 'monitor', 'another task',
+                                 announcement)
+            return
         if self.description is None:
             self.description = description
             warning = gamma_warning(description, self.config.gamma)
@@ -163,6 +172,11 @@ class AgentNode(Node):
         except ValueError as error:
             self._warn(f'{_topic(robot, "map")}: {error}', error=True)
             return
+        announcement = self.peers.announced(robot, 'map', map_key(
+            extent.width, extent.height, np.asarray(msg.data, dtype=np.int8).tobytes()))
+        if announcement is not Announcement.FIRST:
+            self._peer_announced(robot, 'map', 'simulator', 'another map', announcement)
+            return
         if abs(msg.info.resolution - 1.0) > 1e-9:
             self._warn(f'{_topic(robot, "map")} resolution is {msg.info.resolution} m; features '
                        f'assume 1 m cells')
@@ -175,6 +189,27 @@ class AgentNode(Node):
             self._warn(f'{_topic(robot, "map")} is {extent.width} x {extent.height} cells, the '
                        f'agent uses {self.extent.width} x {self.extent.height} (checkpoint or '
                        f'parameters)')
+
+    def _peer_announced(self, robot: str, topic: str, peer: str, what: str,
+                        announcement: Announcement) -> None:
+        """A latched input heard again (crm_agent.peer_return): changed, the run stops (the
+        checkpoint is saved); unchanged, its node restarted, and in lockstep the episode it cut
+        is begun again once the robot's services are back."""
+        if announcement is Announcement.CHANGED:
+            self.get_logger().error(
+                f'{_topic(robot, topic)} announced {what} than at start-up (a node came back '
+                f'with other parameters): stopping; the checkpoint is saved')
+            self.exit_code, self.done = 2, True
+        elif self.agent is None or not self.o.lockstep:
+            self.get_logger().info(f'{_topic(robot, topic)} announced again, unchanged (the '
+                                   f'{peer} restarted)')
+        elif self.agent.cut_by_peer(self.robots[robot]):
+            self.get_logger().warning(
+                f'robot {robot!r}: {_topic(robot, topic)} announced again, unchanged: the '
+                f'{peer} restarted; restarting the episode it cut '
+                f'({self.agent.peer_restarts} so far)')
+            self.reset_gate.peer_returned(robot, time.monotonic())
+            self.start_episode(robot)
 
     def try_start(self) -> None:
         """Build the learner once the task, the extent and the services are known.
@@ -244,11 +279,21 @@ class AgentNode(Node):
     def _reset(self, name: str, greedy: bool) -> None:
         self.robots[name].begin_reset(greedy)
         self.progress_at[name] = time.monotonic()
-        self.dfa_reset_clients[name].call_async(Trigger.Request()).add_done_callback(
-            lambda f, n=name: self.on_dfa_reset(n, f))
+        self._send_reset(name)
 
-    def on_dfa_reset(self, name: str, future) -> None:
+    def _send_reset(self, name: str) -> None:
+        ready = (self.dfa_reset_clients[name].service_is_ready()
+                 and self.reset_clients[name].service_is_ready())
+        if not self.reset_gate.may_reset(name, time.monotonic(), ready):
+            return   # crm_agent.reset_gate: the watchdog asks again
+        generation = self.robots[name].reset_generation
+        self.dfa_reset_clients[name].call_async(Trigger.Request()).add_done_callback(
+            lambda f, n=name: self.on_dfa_reset(n, f, generation))
+
+    def on_dfa_reset(self, name: str, future, generation: int) -> None:
         robot = self.robots[name]
+        if generation != robot.reset_generation:
+            return   # the answer to a reset that was superseded (a peer restarted)
         try:
             episode = int(json.loads(future.result().message)['episode'])
         except Exception as error:  # a bad response must not kill the node
@@ -256,11 +301,21 @@ class AgentNode(Node):
                        error=True)
             self._reset(name, robot.greedy)
             return
-        robot.monitor_reset_done(episode)
-        self.reset_clients[name].call_async(Trigger.Request()).add_done_callback(
-            lambda f, n=name: self.on_sim_reset(n, f))
+        held_until = self.reset_gate.monitor_answered(name, episode, generation,
+                                                      time.monotonic())
+        if held_until is not None:   # after a step timeout: drain (crm_agent.reset_gate)
+            self.progress_at[name] = held_until
+            return
+        self._send_sim_reset(name, episode, generation)
 
-    def on_sim_reset(self, name: str, future) -> None:
+    def _send_sim_reset(self, name: str, episode: int, generation: int) -> None:
+        self.robots[name].monitor_reset_done(episode)
+        self.reset_clients[name].call_async(Trigger.Request()).add_done_callback(
+            lambda f, n=name: self.on_sim_reset(n, f, generation))
+
+    def on_sim_reset(self, name: str, future, generation: int) -> None:
+        if generation != self.robots[name].reset_generation:
+            return
         try:
             future.result()
         except Exception as error:
@@ -367,6 +422,14 @@ class AgentNode(Node):
         if self.agent is None or not self.o.lockstep:
             return
         now = time.monotonic()
+        generations = {name: r.reset_generation for name, r in self.robots.items()}
+        for name, held in self.reset_gate.due_sim_resets(now, generations):
+            self._send_sim_reset(name, held.episode, held.generation)
+        for name in list(self.reset_gate.waiting):
+            if self.robots[name].phase == Phase.RESETTING_MONITOR:
+                self._send_reset(name)
+            else:
+                self.reset_gate.waiting.discard(name)
         for name, robot in self.robots.items():
             if robot.phase in (Phase.IDLE, Phase.OVER):
                 continue
@@ -376,6 +439,7 @@ class AgentNode(Node):
                     f'robot {name!r}: nothing for {self.o.step_timeout:.0f} s while waiting '
                     f'for {robot.waiting_for}; restarting the episode')
                 self.agent.restart(robot.greedy)
+                self.reset_gate.step_timed_out(name)
                 self.start_episode(name)
 
     # -- real-time driving (eval mode, lockstep:=false) ---------------------------------------
@@ -484,7 +548,9 @@ class AgentNode(Node):
             self.report.run_dir / 'checkpoints' / 'last.pt', self.learner, self.description,
             self.extent, metadata={'source': 'agent_node', 'crm': self.o.crm,
                                    'robots': self.robot_names,
-                                   'episodes': self.learner.episodes},
+                                   'episodes': self.learner.episodes,
+                                   'schedule': self.agent.schedule_state() if self.agent
+                                   else None},
             include_buffer=self.o.save_buffer, map_model=self.map_model,
             dynamics=self.o.dynamics)
 
@@ -496,8 +562,8 @@ class AgentNode(Node):
         episodes = self.finished_train if self.o.train else len(self.report.greedy_rows)
         misaligned = self.agent.misaligned if self.o.lockstep else self.realtime.misaligned
         summary = agent_summary(self.o, self.report, self.learner, self.description, episodes,
-                                misaligned, self.aborted, self.start_env_steps,
-                                interrupted, path)
+                                misaligned, self.aborted, self.agent.peer_restarts,
+                                self.start_env_steps, interrupted, path)
         if not self.o.lockstep:
             summary['control'] = self.clock.summary()
             summary['dropped_records'] = self.realtime.dropped_records

@@ -1,7 +1,8 @@
 """What ``agent_node`` decides at start-up, once the task and the map are known (no ROS here).
 
-* the task: :func:`parse_description` checks the monitor's ``dfa/description``;
-  :func:`task_key` is what must agree between robots and with a checkpoint;
+* the task: :func:`parse_description` checks the monitor's ``dfa/description``
+  (:func:`crm_agent.checkpoint.task_key` is what must agree between robots and with a
+  checkpoint);
 * the learner: the checkpoint's (same task) or a new one (:func:`make_learner`);
 * the map model and lookahead greedy actions look through (:func:`attach_agent_lookahead`);
 * everything a run needs, put together (:func:`build_agent`);
@@ -12,16 +13,16 @@ Every function returns what the node logs; none logs itself.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
+from pathlib import Path
 from typing import NamedTuple, TextIO
 
 import numpy as np
 
 from automaton_monitor.task import Task
 from crm_agent.agent_options import AgentOptions, ConfigError
-from crm_agent.checkpoint import Checkpoint
+from crm_agent.checkpoint import Checkpoint, state_digest, task_key
 from crm_agent.crm import decision_states
 from crm_agent.dqn import DQNConfig
 from crm_agent.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
@@ -30,6 +31,7 @@ from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
 from crm_agent.lookahead import UNSEEN, MapModel, attach_lookahead
 from crm_agent.realtime import LatestOdometry, RealtimeAgent, RealtimeLearning
 from crm_agent.return_bounds import describe as describe_bounds, return_bounds
+from crm_agent.run_log import append_csv, drop_rows_after
 from crm_agent.run_report import RunReport
 
 
@@ -58,13 +60,6 @@ def odometry_from_message(msg, extent: Extent | None) -> Odometry:
     yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
     stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
     return Odometry(odometry_features(pose.x, pose.y, yaw, v, extent), float(v), stamp)
-
-
-def task_key(description: dict) -> tuple:
-    """What must agree between a checkpoint's task and the monitor's: the DFA itself."""
-    return (int(description.get('n_states', -1)), json.dumps(description.get('transitions'),
-                                                             sort_keys=True),
-            tuple(description.get('accepting', ())), tuple(description.get('failure', ())))
 
 
 def gamma_warning(description: dict, gamma: float) -> str | None:
@@ -185,17 +180,35 @@ def build_agent(options: AgentOptions, config: DQNConfig, description: dict, ext
     learner.set_return_bounds(bounds)
     n_states = int(description['n_states'])
     decision = decision_states(n_states, description['accepting'], description['failure'])
+    # resume: the episode schedule the checkpoint stored (older checkpoints: its training
+    # episodes, no evaluation pending); the run folder forgets the rows after it.
+    schedule = None
+    if options.resume:
+        schedule = checkpoint.metadata.get('schedule') or {
+            'finished_train': learner.episodes, 'finished_greedy': 0, 'pending_greedy': 0}
+        if options.run_dir:
+            Path(options.run_dir).mkdir(parents=True, exist_ok=True)
+            drop_rows_after(options.run_dir, schedule['finished_train'],
+                            schedule['finished_greedy'])
     report = RunReport(options.run_dir or None, 'agent_node')
     transition_file, transition_log = None, None
     if report.run_dir is not None and options.record_transitions:
-        transition_file = (report.run_dir / 'transitions.csv').open('w', newline='')
-        writer = csv.DictWriter(transition_file, TRANSITION_FIELDS)
-        writer.writeheader()
+        transition_file, writer = append_csv(report.run_dir / 'transitions.csv',
+                                             TRANSITION_FIELDS)
         transition_log = writer.writerow
     lockstep = LockstepAgent(learner, decision, options.crm, options.max_episode_steps,
                              options.train, options.episodes, options.eval_every,
                              options.eval_episodes, transition_log, map_model, extent,
                              (task.next_state, task.reward))
+    if schedule is not None:
+        try:
+            lockstep.resume(schedule)
+        except ValueError as error:
+            raise ConfigError(f"parameter 'checkpoint': {error}") from None
+        notes.append(('info', f'resumed from {options.checkpoint}: {lockstep.finished_train} '
+                              f'training episodes done, {learner.env_steps} env steps, '
+                              f'{learner.updates} updates, replay buffer {len(learner.buffer)}, '
+                              f'state digest {state_digest(learner)}'))
     # Real-time training composes each control tick's events through the task's step
     # function (crm_agent.realtime_learning); greedy real-time driving follows dfa/state.
     learning = RealtimeLearning(learner, task, decision, options.crm, options.eval_every,
@@ -216,7 +229,8 @@ def build_agent(options: AgentOptions, config: DQNConfig, description: dict, ext
 
 def agent_summary(options: AgentOptions, report: RunReport, learner: Learner | None,
                   description: dict | None, episodes: int, misaligned: int, restarted: int,
-                  start_env_steps: int, interrupted: bool, checkpoint_path) -> dict:
+                  peer_restarts: int, start_env_steps: int, interrupted: bool,
+                  checkpoint_path) -> dict:
     """``summary.json`` of an ``agent_node`` run."""
     greedy = report.greedy_rows
     wall = report.elapsed
@@ -239,7 +253,8 @@ def agent_summary(options: AgentOptions, report: RunReport, learner: Learner | N
         'steps_per_s': round((learner.env_steps - start_env_steps) / max(wall, 1e-9), 1)
         if learner else 0.0,
         'misaligned_steps': misaligned,
-        'restarted_episodes': restarted,
+        'restarted_episodes': restarted + peer_restarts,
+        'restarted_after_peer_return': peer_restarts,
         'wall_time_s': round(wall, 2),
         'checkpoint': str(checkpoint_path) if checkpoint_path else None,
     }

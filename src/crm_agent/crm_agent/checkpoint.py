@@ -21,6 +21,7 @@ JSON strings only. Contents:
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -54,6 +55,37 @@ class Checkpoint:
     path: Path | None = None
     map_model: MapModel | None = None
     dynamics: Dynamics = DEFAULT_DYNAMICS
+
+
+def state_digest(learner: Learner) -> str:
+    """A short hash of everything a checkpoint stores of ``learner`` (networks, optimiser,
+    counters, random generators, replay buffer): two learners with the same digest resume
+    identically. Logged by a resuming agent_node."""
+    digest = hashlib.sha256()
+
+    def feed(value) -> None:
+        if isinstance(value, torch.Tensor):
+            digest.update(value.detach().cpu().contiguous().numpy().tobytes())
+        elif isinstance(value, dict):
+            for key in sorted(value, key=str):
+                digest.update(str(key).encode())
+                feed(value[key])
+        elif isinstance(value, (list, tuple)):
+            for item in value:
+                feed(item)
+        else:
+            digest.update(repr(value).encode())
+
+    feed(learner.state_dict(include_buffer=True))
+    return digest.hexdigest()[:16]
+
+
+def task_key(description: dict) -> tuple:
+    """What must agree between a checkpoint's task and the one it resumes on: the DFA itself
+    (states, transitions, accepting and failure states), not just the number of states."""
+    return (int(description.get('n_states', -1)), json.dumps(description.get('transitions'),
+                                                             sort_keys=True),
+            tuple(description.get('accepting', ())), tuple(description.get('failure', ())))
 
 
 def save_checkpoint(path: str | Path, learner: Learner, dfa_description: dict, extent: Extent,
