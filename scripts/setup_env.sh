@@ -131,12 +131,30 @@ _sapi_build_ws() {
   echo "$want" > "$ws/install/.src.sha256"
 }
 
+_sapi_npm_client() {
+  # Foxglove's own WebSocket client for tests/test_viewer_foxglove_client.py: npm packages,
+  # installed only where npm exists (without them that test skips, saying why), and again only
+  # when package-lock.json changed. A failure here is not fatal.
+  local dir="$_sapi_root/tests/foxglove_client" want have
+  command -v npm >/dev/null 2>&1 || return 0
+  [ -f "$dir/package-lock.json" ] || return 0
+  want="$(_sapi_hash "$dir/package-lock.json")"
+  have="$(cat "$dir/node_modules/.package-lock.sha256" 2>/dev/null || true)"
+  [ "$want" = "$have" ] && return 0
+  echo "setup: installing the Foxglove test client (npm ci in tests/foxglove_client)" >&2
+  (cd "$dir" && npm ci --no-audit --no-fund --silent >/dev/null 2>&1) || {
+    echo "setup: npm ci in tests/foxglove_client failed; the Foxglove client test will skip" >&2
+    return 0; }
+  echo "$want" > "$dir/node_modules/.package-lock.sha256"
+}
+
 sapi_setup() {
   _sapi_check_platform || return 1
   _sapi_install_venv || return 1
   # shellcheck disable=SC1091
   source "$_sapi_root/.venv/bin/activate"
   _sapi_build_ws || return 1
+  _sapi_npm_client
   # colcon's setup scripts reference unset variables; source them without nounset.
   local had_u=0; case $- in *u*) had_u=1; set +u;; esac
   # shellcheck disable=SC1091

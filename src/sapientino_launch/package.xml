@@ -10,6 +10,7 @@
   <exec_depend>automaton_monitor</exec_depend>
   <exec_depend>crm_agent</exec_depend>
   <exec_depend>sapientino_bag</exec_depend>
+  <exec_depend>sapientino_viewer</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -10,11 +10,14 @@ every message, so nothing is lost when the process exits.
 from __future__ import annotations
 
 import argparse
+import signal
+import subprocess
 import sys
 import time
 from dataclasses import replace
 
 import rclpy
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -53,6 +56,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--start-paused', action='store_true',
                         help='start paused: nothing is published until ~/resume is called '
                         "(ros2 bag play's --start-paused)")
+    parser.add_argument('--view', nargs='?', type=int, const=8765, default=None, metavar='PORT',
+                        help='watch it in Foxglove: start the viewer (sapientino_viewer) on '
+                        'ws://127.0.0.1:PORT (default 8765); playback starts once a client '
+                        'subscribes')
     args = parser.parse_args(argv)
     if not args.rate > 0:
         parser.error(f'--rate must be > 0, got {args.rate}')
@@ -227,6 +234,36 @@ class Player(Node):
         return total
 
 
+def start_viewer(port: int, ros_argv: list[str]) -> subprocess.Popen:
+    """The Foxglove viewer beside the replay (same process group: Ctrl-C stops both)."""
+    try:
+        prefix = get_package_prefix('sapientino_viewer')
+    except PackageNotFoundError:
+        raise SystemExit('replay: --view needs the package sapientino_viewer (not installed)')
+    extra = ros_argv[1:] if ros_argv[:1] == ['--ros-args'] else []
+    return subprocess.Popen([f'{prefix}/lib/sapientino_viewer/viewer_node', '--ros-args',
+                             '-p', f'port:={port}', *extra], stdin=subprocess.DEVNULL)
+
+
+def wait_for_viewer_client(player: Player) -> None:
+    """Hold playback until someone (the viewer, for a Foxglove client) subscribes."""
+    print('[replay] waiting for a Foxglove client to subscribe before playing', file=sys.stderr,
+          flush=True)
+    while player.context.ok() and not any(
+            p.get_subscription_count() for p in player.publishers_by_topic.values()):
+        player.services_executor.spin_once(timeout_sec=0.05)
+
+
+def stop_viewer(viewer: subprocess.Popen) -> None:
+    if viewer.poll() is None:
+        viewer.send_signal(signal.SIGINT)
+    try:
+        viewer.wait(5.0)
+    except subprocess.TimeoutExpired:
+        viewer.kill()
+        viewer.wait()
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv if argv is None else argv
     # Split by hand: rcl would take our `--remap old:=new` for a (deprecated) ROS remap rule.
@@ -234,11 +271,14 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv[1:cut])
     rclpy.init(args=argv[:1] + argv[cut:])
     player = None
+    viewer = start_viewer(args.view, argv[cut:]) if args.view is not None else None
     try:
         bag = BagReader(args.bag)
         for problem in bag.problems:
             print(f'replay: warning: {problem}', file=sys.stderr)
         player = Player(bag, args)
+        if viewer is not None:
+            wait_for_viewer_client(player)
         count = player.play()
         player.get_logger().info(f'published {count} messages from {bag.path}')
     except BagError as exc:
@@ -259,3 +299,5 @@ def main(argv: list[str] | None = None) -> None:
             player.services_executor.shutdown()
             player.destroy_node()
         rclpy.try_shutdown()
+        if viewer is not None:
+            stop_viewer(viewer)

@@ -77,6 +77,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument('--no-record', action='store_true', help='do not start the recorder')
     parser.add_argument('--run-dir', type=Path, default=None,
                         help='output folder (default: runs/<date>_<time>_<map>)')
+    parser.add_argument('--view', nargs='?', type=int, const=8765, default=None, metavar='PORT',
+                        help='watch it live in Foxglove: start viewer_node, a Foxglove '
+                             'WebSocket server on ws://127.0.0.1:PORT (default port 8765)')
     parser.add_argument('--agent-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='extra agent_node parameter, repeatable (e.g. hidden:=128)')
     return parser.parse_args(argv)
@@ -143,6 +146,12 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
                                   {'output': str(layout.bag_dir)})
         group.start_node('recorder_node', 'sapientino_bag', 'recorder_node',
                          ['--ros-args', '--params-file', str(rec_params)])
+    if args.view is not None:
+        group.start_node('viewer_node', 'sapientino_viewer', 'viewer_node',
+                         ['--ros-args', '-p', f'port:={args.view}'])
+        print(f'run.sh: Foxglove viewer on ws://127.0.0.1:{args.view} (layout: '
+              f'foxglove/sapientino_layout.json; log {layout.log_dir / "viewer_node.log"})',
+              flush=True)
     agent = {
         'mode': 'train', 'episodes': args.episodes, 'max_episode_steps': args.max_episode_steps,
         'seed': args.seed, 'crm': not args.no_crm, 'run_dir': str(layout.run_dir),
@@ -190,7 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     layout = Layout(run_dir, bag_dir)
     layout.run_dir.mkdir(parents=True, exist_ok=True)
     for pkg, exe in (('sapientino_sim', 'sim_node'), ('automaton_monitor', 'monitor_node'),
-                     ('crm_agent', 'agent_node'), ('sapientino_bag', 'recorder_node')):
+                     ('crm_agent', 'agent_node'), ('sapientino_bag', 'recorder_node'),
+                     *([('sapientino_viewer', 'viewer_node')] if args.view is not None else [])):
         find_executable(pkg, exe)  # fail before starting anything if one is missing
 
     lease = reserve_domain()

@@ -1,0 +1,1 @@
+"""Live Foxglove WebSocket viewer of the ROS graph."""

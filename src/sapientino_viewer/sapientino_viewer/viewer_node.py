@@ -1,0 +1,328 @@
+"""Viewer node: a Foxglove WebSocket server showing the ROS graph live (what foxglove_bridge does).
+
+Every topic of the graph (topics that appear later too) is advertised as a Foxglove channel with
+its full ``ros2msg`` definition (:func:`sapientino_bag.message_definition.full_definition`, the
+text the recorder writes into bags) and message encoding ``cdr``; the raw CDR bytes are forwarded
+as received. A ROS subscription exists only while a client is subscribed to the channel (or to a
+derived channel that needs it), so with no client connected the viewer only looks at the graph
+every ``discovery_period``. Messages are taken in batches every ``batch_period`` as the recorder
+takes them (:class:`sapientino_bag.recorder_node.TakenInBatches`).
+
+Derived channels per robot namespace ``NS`` (one with a ``NS/dfa/step`` topic), from
+:mod:`sapientino_viewer.robot_view`: ``NS/viewer/trail`` and ``NS/viewer/dfa_graph``
+(foxglove.SceneUpdate, 3D panel), ``NS/viewer/dfa``, ``NS/viewer/action`` and
+``NS/viewer/success_rate`` (JSON).
+
+Parameters: ``host`` (default 127.0.0.1: an open port on a robot's network is a door),
+``port`` (8765; 0 picks a free one), ``allow_client_publish`` (false: clients cannot publish to
+ROS), ``exclude`` (regex of topics not to advertise), ``discovery_period`` (s),
+``batch_period`` (s), ``trail_length`` (points). No services are offered to clients.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+
+import foxglove
+import rclpy
+from foxglove import Schema
+from foxglove.channels import SceneUpdateChannel
+from foxglove.websocket import Capability
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+
+from automaton_monitor.monitor import StepRecord
+from sapientino_bag.message_definition import full_definition
+from sapientino_bag.qos_profile import adapt_request_to_offers
+from sapientino_bag.recorder_node import (TakenInBatches, message_type, qos_from_rclpy,
+                                          qos_to_rclpy, take_pending)
+from sapientino_bag.topic_selection import TopicSelection
+from sapientino_viewer.client_events import (ClientAdvertise, ClientData, ClientEvents,
+                                             ClientUnadvertise)
+from sapientino_viewer.robot_view import RobotView
+from sapientino_viewer.scene import dfa_scene, trail_scene
+
+QUEUE_DEPTH = 100
+#: Discovery rounds a topic must be missing from the graph before its channel is closed.
+REMOVE_AFTER = 3
+#: The inputs of the derived channels, relative to a robot's namespace, and their types.
+ROBOT_INPUTS = {'odom': 'nav_msgs/msg/Odometry', 'dfa/step': 'std_msgs/msg/Float64MultiArray',
+                'dfa/description': 'std_msgs/msg/String', 'dfa/state': 'std_msgs/msg/Int32',
+                'cmd_vel': 'geometry_msgs/msg/Twist'}
+JSON_SCHEMAS = {
+    'dfa': {'type': 'object', 'properties': {
+        'state': {'type': 'integer'}, 'step': {'type': 'integer'}, 'kind': {'type': 'string'},
+        'distance_to_goal': {'type': 'integer'}, 'formula': {'type': 'string'},
+        'n_states': {'type': 'integer'}}},
+    'action': {'type': 'object', 'properties': {
+        'action': {'type': 'string'}, 'linear_x': {'type': 'number'},
+        'angular_z': {'type': 'number'}, 'v_last': {'type': 'number'},
+        'q_values_available': {'type': 'boolean'}}},
+    'success_rate': {'type': 'object', 'properties': {
+        'episode': {'type': 'integer'}, 'episodes_ended': {'type': 'integer'},
+        'successes': {'type': 'integer'}, 'failures': {'type': 'integer'},
+        'time_limits': {'type': 'integer'}, 'success_rate': {'type': 'number'},
+        'recent_success_rate': {'type': 'number'}, 'recent_window': {'type': 'integer'}}},
+}
+
+
+@dataclass
+class ForwardedTopic:
+    """A ROS topic and its Foxglove channel; ``subscription`` only while someone needs it."""
+
+    name: str
+    type_name: str
+    channel: foxglove.Channel
+    subscription: object = None
+
+
+@dataclass
+class RobotChannels:
+    """The derived channels of one robot namespace."""
+
+    view: RobotView
+    scenes: dict[str, SceneUpdateChannel]
+    json: dict[str, foxglove.Channel]
+    inputs: dict[str, str] = field(default_factory=dict)     # absolute topic -> relative name
+
+    def watched(self) -> bool:
+        return any(c.has_sinks() for c in (*self.scenes.values(), *self.json.values()))
+
+
+def robot_namespace(topic: str) -> str | None:
+    """``'/robot1/dfa/step'`` -> ``'/robot1'``, ``'/dfa/step'`` -> ``''``; None otherwise."""
+    if topic.endswith('/dfa/step'):
+        return topic[:-len('/dfa/step')]
+    return None
+
+
+class ViewerNode(Node):
+    """Discovers topics, advertises them, forwards what clients subscribe to."""
+
+    def __init__(self) -> None:
+        super().__init__('viewer')
+        self.declare_parameter('host', '127.0.0.1')
+        self.declare_parameter('port', 8765)
+        self.declare_parameter('allow_client_publish', False)
+        self.declare_parameter('exclude', '')
+        self.declare_parameter('discovery_period', 0.5)
+        self.declare_parameter('batch_period', 0.05)
+        self.declare_parameter('trail_length', 2000)
+        param = self.get_parameter
+        self.selection = TopicSelection([], param('exclude').value, False)
+        self.trail_length = int(param('trail_length').value)
+        allow_publish = bool(param('allow_client_publish').value)
+        self.events = ClientEvents(allow_publish)
+        self.fg = foxglove.Context()
+        host, port = str(param('host').value), int(param('port').value)
+        self.server = foxglove.start_server(
+            name='sapientino', host=host, port=port, context=self.fg,
+            capabilities=[Capability.ClientPublish] if allow_publish else [],
+            supported_encodings=['cdr'] if allow_publish else None,
+            server_listener=self.events)
+        self.address = f'ws://{host}:{self.server.port}'
+        self.topics: dict[str, ForwardedTopic] = {}
+        self.robots: dict[str, RobotChannels] = {}
+        self.skipped: set[str] = set()
+        self.absent: dict[str, int] = {}
+        self.client_publishers: dict[tuple[int, int], object] = {}
+        self.batch_group = TakenInBatches()
+        self.create_timer(float(param('discovery_period').value), self.discover)
+        self.create_timer(float(param('batch_period').value), self.take_and_forward)
+        # print, not only the log: the launcher and users read this line
+        print(f'[viewer] Foxglove WebSocket server on {self.address} (client publish '
+              f'{"ON" if allow_publish else "off"}); in Foxglove: Open connection > '
+              f'Foxglove WebSocket > {self.address}', flush=True)
+        self.discover()
+
+    # --- the graph -------------------------------------------------------------------------
+    def discover(self) -> None:
+        present = {}
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.skipped or not self.selection.wants(topic):
+                continue
+            if len(types) != 1:
+                self.get_logger().warn(f'not forwarding {topic}: several types {types}')
+                self.skipped.add(topic)
+                continue
+            if self.count_publishers(topic) == 0:
+                continue
+            present[topic] = types[0]
+        for topic in [t for t in self.topics if t not in present]:
+            # The graph seen through DDS discovery flickers: drop a topic only once it stayed
+            # away for REMOVE_AFTER rounds.
+            self.absent[topic] = self.absent.get(topic, 0) + 1
+            if self.absent[topic] >= REMOVE_AFTER:
+                self.remove_topic(topic)
+        for topic in present:
+            self.absent.pop(topic, None)
+        for topic, type_name in present.items():
+            if topic not in self.topics:
+                self.add_topic(topic, type_name)
+            namespace = robot_namespace(topic)
+            if namespace is not None and namespace not in self.robots:
+                self.add_robot(namespace)
+        self.update_subscriptions()
+
+    def add_topic(self, topic: str, type_name: str) -> None:
+        definition = full_definition(type_name)
+        if not definition.encoding:
+            self.get_logger().warn(f'not forwarding {topic}: no definition of {type_name}')
+            self.skipped.add(topic)
+            return
+        schema = Schema(name=type_name, encoding=definition.encoding,
+                        data=definition.text.encode())
+        channel = foxglove.Channel(topic, schema=schema, message_encoding='cdr', context=self.fg)
+        self.topics[topic] = ForwardedTopic(topic, type_name, channel)
+
+    def remove_topic(self, topic: str) -> None:
+        forwarded = self.topics.pop(topic)
+        self.absent.pop(topic, None)
+        self.get_logger().info(f'{topic} is gone from the graph: channel closed')
+        if forwarded.subscription is not None:
+            self.destroy_subscription(forwarded.subscription)
+        forwarded.channel.close()
+
+    def add_robot(self, namespace: str) -> None:
+        scenes = {name: SceneUpdateChannel(f'{namespace}/viewer/{name}', context=self.fg)
+                  for name in ('trail', 'dfa_graph')}
+        channels = {name: foxglove.Channel(f'{namespace}/viewer/{name}', schema=schema,
+                                           context=self.fg)
+                    for name, schema in JSON_SCHEMAS.items()}
+        inputs = {f'{namespace}/{name}': name for name in ROBOT_INPUTS}
+        self.robots[namespace] = RobotChannels(RobotView(namespace, self.trail_length), scenes,
+                                               channels, inputs)
+        self.get_logger().info(f'robot {namespace or "/"}: derived channels '
+                               f'{namespace}/viewer/{{trail,dfa_graph,dfa,action,success_rate}}')
+
+    def update_subscriptions(self) -> None:
+        """Subscribe to what a client (directly or through a derived channel) watches only."""
+        self.events.subscriptions_changed.clear()
+        needed = {t for robot in self.robots.values() if robot.watched() for t in robot.inputs}
+        for topic, forwarded in self.topics.items():
+            wanted = forwarded.channel.has_sinks() or topic in needed
+            if wanted and forwarded.subscription is None:
+                self.subscribe(forwarded)
+            elif not wanted and forwarded.subscription is not None:
+                self.destroy_subscription(forwarded.subscription)
+                forwarded.subscription = None
+
+    def subscribe(self, forwarded: ForwardedTopic) -> None:
+        publishers = self.get_publishers_info_by_topic(forwarded.name)
+        offers = [qos_from_rclpy(p.qos_profile) for p in publishers]
+        request = adapt_request_to_offers(offers, QUEUE_DEPTH)
+
+        def never_called(data: bytes) -> None:
+            raise AssertionError('the viewer takes its messages in batches')
+
+        forwarded.subscription = self.create_subscription(
+            message_type(forwarded.type_name), forwarded.name, never_called,
+            qos_to_rclpy(request), raw=True, callback_group=self.batch_group)
+
+    # --- messages ----------------------------------------------------------------------------
+    def take_and_forward(self) -> None:
+        if self.events.subscriptions_changed.is_set():
+            self.update_subscriptions()
+        self.serve_client_publishing()
+        batch = []
+        for forwarded in self.topics.values():
+            if forwarded.subscription is None:
+                continue
+            for data, info in take_pending(forwarded.subscription):
+                batch.append((info.get('received_timestamp') or time.time_ns(), forwarded, data))
+        batch.sort(key=lambda item: item[0])
+        for log_time, forwarded, data in batch:
+            if forwarded.channel.has_sinks():
+                forwarded.channel.log(data, log_time=log_time)
+            for robot in self.robots.values():
+                name = robot.inputs.get(forwarded.name)
+                if name is not None and robot.watched():
+                    self.derive(robot.view, name, data)
+        now = time.time_ns()
+        for robot in self.robots.values():
+            self.publish_derived(robot, now)
+
+    def derive(self, view: RobotView, name: str, data: bytes) -> None:
+        try:
+            msg = deserialize_message(data, message_type(ROBOT_INPUTS[name]))
+            if name == 'odom':
+                p = msg.pose.pose.position
+                view.on_odometry(p.x, p.y, msg.twist.twist.linear.x)
+            elif name == 'dfa/step':
+                view.on_step(StepRecord.from_array(msg.data))
+            elif name == 'dfa/description':
+                view.on_description(json.loads(msg.data))
+            elif name == 'dfa/state':
+                view.on_dfa_state(int(msg.data))
+            elif name == 'cmd_vel':
+                view.on_cmd_vel(msg.linear.x, msg.angular.z)
+        except (ValueError, KeyError, TypeError) as exc:
+            self.get_logger().warn(f'{view.namespace}/{name}: cannot derive from it: {exc}',
+                                   throttle_duration_sec=5.0)
+
+    def publish_derived(self, robot: RobotChannels, now: int) -> None:
+        view = robot.view
+        changed = view.take_changes()
+        if 'trail' in changed:
+            robot.scenes['trail'].log(trail_scene(view.trail, now), log_time=now)
+        if 'dfa' in changed and view.graph is not None:
+            robot.scenes['dfa_graph'].log(dfa_scene(view.graph, view.dfa_state, now),
+                                          log_time=now)
+        if 'dfa' in changed:
+            robot.json['dfa'].log(view.dfa_summary(), log_time=now)
+        if 'action' in changed and view.action is not None:
+            robot.json['action'].log(view.action, log_time=now)
+        if 'success_rate' in changed:
+            robot.json['success_rate'].log(view.outcomes.summary(), log_time=now)
+
+    def serve_client_publishing(self) -> None:
+        """Only reached with ``allow_client_publish``: the listener queues nothing otherwise."""
+        for event in self.events.pending():
+            key = (event.client, event.channel)
+            if isinstance(event, ClientAdvertise):
+                if event.encoding != 'cdr':
+                    self.get_logger().warn(f'client channel {event.topic}: encoding '
+                                           f'{event.encoding!r} not supported (only cdr)')
+                    continue
+                try:
+                    msg_type = message_type(event.schema_name)
+                except (ImportError, AttributeError, ValueError):
+                    self.get_logger().warn(f'client channel {event.topic}: unknown type '
+                                           f'{event.schema_name!r}')
+                    continue
+                self.client_publishers[key] = self.create_publisher(msg_type, event.topic,
+                                                                    QUEUE_DEPTH)
+            elif isinstance(event, ClientUnadvertise):
+                publisher = self.client_publishers.pop(key, None)
+                if publisher is not None:
+                    self.destroy_publisher(publisher)
+            elif isinstance(event, ClientData) and key in self.client_publishers:
+                self.client_publishers[key].publish(event.data)
+
+    def close(self) -> None:
+        self.server.stop()
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ViewerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (RuntimeError, SystemError) as error:
+        # As in the recorder: a take under way when SIGINT shuts the context down.
+        if rclpy.ok() and not isinstance(error.__cause__, KeyboardInterrupt):
+            raise
+    except (OSError, ValueError) as exc:
+        print(f'viewer_node: error: {exc}', flush=True)
+        raise SystemExit(1)
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,113 @@
+"""The viewer's ROS-free core: DFA graph layout, success counting, action decoding, scenes."""
+
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+from automaton_monitor.monitor import StepRecord
+from automaton_monitor.task import StepResult, Task
+from crm_agent.twist import Action, action_to_twist
+from sapientino_viewer.dfa_graph import SPACING, dfa_graph
+from sapientino_viewer.robot_view import ACTION_NAMES, RobotView, action_from_twist
+from sapientino_viewer.scene import dfa_scene, trail_scene
+
+
+def record(episode, step, u_next=0, terminal=False, success=False):
+    return StepRecord(episode, step, 0, StepResult(u_next, -0.1, terminal, success), ())
+
+
+def test_dfa_graph_orders_states_by_distance_to_the_goal():
+    description = Task.from_task_string('blue,red,green').to_description()
+    graph = dfa_graph(description)
+    initial = graph.node(description['initial'])
+    goal = graph.node(description['accepting'][0])
+    assert initial.kind == 'initial' and goal.kind == 'accepting'
+    assert goal.x - initial.x == pytest.approx(3 * SPACING)     # 3 colours to go
+    # one edge per advance, labelled with its colour; no self-loops drawn
+    labels = sorted(e.label for e in graph.edges)
+    assert labels == ['blue', 'green', 'red']
+    assert all(e.source != e.target for e in graph.edges)
+
+
+def test_dfa_graph_puts_failure_states_on_their_own_row():
+    description = Task.from_task_string('F(blue) & G(!red)').to_description()
+    graph = dfa_graph(description)
+    failures = [n for n in graph.nodes if n.kind == 'failure']
+    assert failures, description
+    others = [n for n in graph.nodes if n.kind != 'failure']
+    assert all(f.y < min(o.y for o in others) for f in failures)
+    assert any('red' in e.label for e in graph.edges)
+
+
+def test_dfa_graph_rejects_inconsistent_descriptions():
+    description = Task.from_task_string('blue').to_description()
+    description['distance'] = description['distance'][:-1]
+    with pytest.raises(ValueError, match='distances'):
+        dfa_graph(description)
+
+
+def test_success_rate_counts_goal_failure_and_time_limit_once_per_episode():
+    view = RobotView('')
+    for step in range(3):
+        view.on_step(record(1, step))
+    view.on_step(record(1, 3, u_next=2, terminal=True, success=True))
+    view.on_step(record(1, 4, u_next=2, terminal=True, success=True))   # absorbing rows
+    view.on_step(record(2, 0))
+    view.on_step(record(2, 1, terminal=True))                            # failure
+    view.on_step(record(3, 0))
+    view.on_step(record(4, 0))                                           # 3 hit the time limit
+    summary = view.outcomes.summary()
+    assert (summary['episodes_ended'], summary['successes'], summary['failures'],
+            summary['time_limits']) == (3, 1, 1, 1)
+    assert summary['success_rate'] == pytest.approx(1 / 3)
+    assert summary['episode'] == 4
+
+
+def test_recent_success_rate_uses_the_window():
+    view = RobotView('', window=2)
+    outcomes = [True, False, True, True]
+    for episode, success in enumerate(outcomes):
+        view.on_step(record(episode, 0, terminal=True, success=success))
+    summary = view.outcomes.summary()
+    assert summary['recent_window'] == 2 and summary['recent_success_rate'] == 1.0
+    assert summary['success_rate'] == pytest.approx(0.75)
+
+
+@pytest.mark.parametrize('v_last', [0.0, 0.1, 0.3, 0.4])
+@pytest.mark.parametrize('action', list(Action))
+def test_action_from_twist_inverts_the_agents_conversion(action, v_last):
+    command = action_to_twist(action, v_last)
+    decoded = action_from_twist(command.linear_x, command.angular_z, v_last)
+    assert decoded == ACTION_NAMES[action] == action.name
+
+
+def test_trail_restarts_with_each_episode_and_dfa_state_follows_the_steps():
+    view = RobotView('', trail_length=3)
+    for i in range(5):
+        view.on_odometry(float(i), 0.0, 0.1)
+    assert list(view.trail) == [(2.0, 0.0), (3.0, 0.0), (4.0, 0.0)]   # bounded
+    view.on_step(record(2, 0, u_next=1))
+    assert list(view.trail) == [(4.0, 0.0)] and view.dfa_state == 1
+    assert view.take_changes() >= {'trail', 'dfa', 'success_rate'}
+    assert view.take_changes() == set()
+
+
+def decoded(scene):
+    """A SceneUpdate as a Foxglove client reads it: protobuf against the advertised schema."""
+    schema = scene.get_schema()
+    assert (schema.name, schema.encoding) == ('foxglove.SceneUpdate', 'protobuf')
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+        pool.Add(file)
+    message = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+    return message.FromString(scene.encode())
+
+
+def test_scenes_mark_the_current_state_and_carry_the_trail():
+    graph = dfa_graph(Task.from_task_string('blue,green').to_description())
+    entity = decoded(dfa_scene(graph, current=1, time_ns=5)).entities[0]
+    assert entity.frame_id == 'odom' and len(entity.spheres) == 3
+    sizes = [s.size.x for s in entity.spheres]
+    assert sizes[1] > sizes[0] == sizes[2]          # the current state is drawn larger
+    assert any(t.text == 'task: blue,green' for t in entity.texts)
+    trail = decoded(trail_scene([(0.0, 1.0), (2.0, 3.0)], time_ns=7)).entities[0]
+    assert [(p.x, p.y) for p in trail.lines[0].points] == [(0.0, 1.0), (2.0, 3.0)]

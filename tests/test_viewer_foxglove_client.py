@@ -1,0 +1,86 @@
+"""The viewer as a real process, read by Foxglove's own client (@foxglove/ws-protocol in Node).
+
+The client subscribes to odom, dfa/state and cmd_vel, decodes what arrives with
+@foxglove/rosmsg2-serialization against the schema the server advertised, and the values must
+be those the nodes published (sim_node and monitor_node in lockstep, cmd_vel from this test).
+"""
+
+import json
+import math
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Int32
+
+from sapientino_launch.process_group import ros_args
+from viewer_support import node_client, start_viewer
+
+STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TOPICS = ['/odom', '/dfa/state', '/cmd_vel']
+
+
+def events(log_path):
+    lines = log_path.read_text().splitlines() if log_path.exists() else []
+    return [json.loads(line) for line in lines if line.startswith('{')]
+
+
+def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
+    g = ros_graph
+    g.start_node('sim', 'sapientino_sim', 'sim_node',
+                 ros_args(params={'map': 'map2_easy', 'mode': 'lockstep'}))
+    g.start_node('monitor', 'automaton_monitor', 'monitor_node',
+                 ros_args(params={'task': 'blue,green', 'mode': 'lockstep'}))
+    odom = g.collect(Odometry, 'odom', STEP_QOS)
+    states = g.collect(Int32, 'dfa/state', LATCHED_QOS)
+    cmd = g.node.create_publisher(Twist, 'cmd_vel', STEP_QOS)
+    g.spin_until(lambda: g.node.count_publishers('dfa/state') >= 1 and states,
+                 what='dfa/state latched')
+    viewer, address = start_viewer(g)
+    assert address.startswith('ws://127.0.0.1:')
+    client = g.group.start('client', [*node_client(), 'subscribe', address, ','.join(TOPICS),
+                                      '3', '60'])
+
+    # The viewer subscribes to a topic only once a client subscribed to its channel.
+    g.spin_until(lambda: all(g.node.count_subscribers(t) >= 2 for t in ('odom', 'cmd_vel'))
+                 and g.node.count_subscribers('dfa/state') >= 2, timeout=40.0,
+                 what='the viewer subscribing for the client')
+    sent = []
+    for i in range(6):
+        msg = Twist()
+        msg.linear.x = 0.1 * (i + 1) if i < 4 else 0.4
+        msg.angular.z = (-1.0) ** i * math.radians(30)
+        cmd.publish(msg)
+        sent.append((msg.linear.x, msg.angular.z))
+        g.spin_until(lambda: len(odom) >= i + 1, what=f'odometry of step {i + 1}')
+    g.spin_until(lambda: client.popen.poll() is not None, timeout=40.0,
+                 what='the Foxglove client receiving 3 messages of each topic')
+    assert client.popen.returncode == 0, client.log_path.read_text()[-3000:]
+
+    lines = events(client.log_path)
+    advertised = {e['topic']: e for e in lines if e['event'] == 'advertise'}
+    assert advertised['/odom']['schemaName'] == 'nav_msgs/msg/Odometry'
+    assert advertised['/odom']['schemaEncoding'] == 'ros2msg'
+    assert advertised['/odom']['encoding'] == 'cdr'
+    for derived in ('/viewer/trail', '/viewer/dfa_graph', '/viewer/success_rate'):
+        assert derived in advertised
+    info = next(e['info'] for e in lines if e['event'] == 'serverInfo')
+    assert 'clientPublish' not in info['capabilities']
+
+    got = {t: [e['decoded'] for e in lines if e['event'] == 'message' and e['topic'] == t]
+           for t in TOPICS}
+    by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in odom}
+    for decoded in got['/odom']:
+        stamp = decoded['header']['stamp']
+        published = by_stamp[(stamp['sec'], stamp['nanosec'])]
+        assert decoded['header']['frame_id'] == published.header.frame_id == 'odom'
+        assert decoded['child_frame_id'] == published.child_frame_id
+        p, q = decoded['pose']['pose']['position'], published.pose.pose.position
+        assert (p['x'], p['y'], p['z']) == (q.x, q.y, q.z)
+        assert decoded['twist']['twist']['linear']['x'] == published.twist.twist.linear.x
+        assert len(decoded['pose']['covariance']) == 36
+    assert [d['data'] for d in got['/dfa/state']][:1] == [states[-1].data]
+    decoded_cmds = [(d['linear']['x'], d['angular']['z']) for d in got['/cmd_vel']]
+    assert decoded_cmds == sent[:len(decoded_cmds)]
