@@ -7,14 +7,22 @@ be those the nodes published (sim_node and monitor_node in lockstep, cmd_vel fro
 
 import json
 import math
+import signal
+import socket
+import subprocess
+from pathlib import Path
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Int32
 
+from sapientino_bag.bag_reader import BagReader
 from sapientino_launch.process_group import ros_args
+from test_run_sh import assert_no_survivors, start_run, wait_for
 from viewer_support import node_client, start_viewer
+
+SAMPLE_BAG = Path(__file__).resolve().parents[1] / 'bags' / 'sample'
 
 STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -84,3 +92,68 @@ def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
     assert [d['data'] for d in got['/dfa/state']][:1] == [states[-1].data]
     decoded_cmds = [(d['linear']['x'], d['angular']['z']) for d in got['/cmd_vel']]
     assert decoded_cmds == sent[:len(decoded_cmds)]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(('127.0.0.1', port)) == 0
+
+
+def test_run_sh_view_shows_training_live_with_derived_channels(tmp_path):
+    """The user's path: ``./run.sh --view PORT``; Foxglove's client watches the run."""
+    port = free_port()
+    proc, run_dir, _ = start_run(tmp_path, '--episodes', '40', '--max-episode-steps', '60',
+                                 '--no-record', '--view', str(port))
+    try:
+        wait_for(lambda: listening(port) or proc.poll() is not None, 90.0, 'the viewer')
+        client = subprocess.run(
+            [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
+             '/odom,/viewer/success_rate,/viewer/dfa,/viewer/trail,/viewer/action', '2', '90'],
+            capture_output=True, text=True, timeout=120)
+        assert client.returncode == 0, client.stdout[-3000:] + client.stderr[-2000:]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        output = proc.communicate(timeout=60)[0]
+    assert f'Foxglove viewer on ws://127.0.0.1:{port}' in output
+    lines = [json.loads(line) for line in client.stdout.splitlines() if line.startswith('{')]
+    got = {}
+    for e in lines:
+        if e['event'] == 'message':
+            got.setdefault(e['topic'], []).append(e['decoded'])
+    rates = got['/viewer/success_rate']
+    assert all(0.0 <= r['success_rate'] <= 1.0 and r['episode'] >= 0 for r in rates)
+    dfa = got['/viewer/dfa'][-1]
+    assert dfa['formula'] == 'blue,green' and dfa['n_states'] == 3 and dfa['state'] in (0, 1, 2)
+    assert {a['action'] for a in got['/viewer/action']} <= {
+        'LEFT', 'FORWARD', 'RIGHT', 'BACKWARD', 'NOP'}
+    assert all(t['byteLength'] > 0 for t in got['/viewer/trail'])
+    assert_no_survivors(run_dir)
+
+
+def test_replay_view_plays_a_bag_to_foxglove(ros_graph):
+    """``replay BAG --view PORT``: playback waits for the client, which decodes the bag's odom."""
+    g = ros_graph
+    bag = BagReader(SAMPLE_BAG)
+    recorded = [decoded for message, decoded in bag.decoded(['/odom'])][:3]
+    port = free_port()
+    replay = g.start_node('replay', 'sapientino_bag', 'replay',
+                          [str(SAMPLE_BAG), '--view', str(port), '--topics', '/odom',
+                           '/dfa/state', '--duration', '20'])
+    g.spin_until(lambda: 'waiting for a Foxglove client' in replay.log_path.read_text()
+                 and f'Foxglove WebSocket server on ws://127.0.0.1:{port}'
+                 in replay.log_path.read_text(), what='replay waiting for a client')
+    client = g.group.start('client', [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
+                                      '/odom', '3', '60'])
+    g.spin_until(lambda: client.popen.poll() is not None, timeout=60.0,
+                 what='the Foxglove client receiving the bag')
+    assert client.popen.returncode == 0, client.log_path.read_text()[-3000:]
+    odom = [e['decoded'] for e in events(client.log_path) if e['event'] == 'message']
+    assert [(o['pose']['pose']['position']['x'], o['pose']['pose']['position']['y'])
+            for o in odom] == [(r.pose.pose.position.x, r.pose.pose.position.y)
+                               for r in recorded]

@@ -34,7 +34,13 @@ if (mode === "subscribe") {
       print({ event: "advertise", topic: channel.topic, encoding: channel.encoding,
               schemaName: channel.schemaName, schemaEncoding: channel.schemaEncoding });
       if (!wanted.has(channel.topic)) continue;
-      const reader = new MessageReader(parse(channel.schema, { ros2: true }));
+      // cdr channels decode against their ros2msg schema; json ones are text; others (the
+      // protobuf scenes) are reported by size only.
+      const reader = channel.encoding === "cdr"
+        ? new MessageReader(parse(channel.schema, { ros2: true }))
+        : channel.encoding === "json"
+          ? { readMessage: (data) => JSON.parse(new TextDecoder().decode(data)) }
+          : { readMessage: (data) => ({ byteLength: data.byteLength }) };
       const id = client.subscribe(channel.id);
       bySubscription.set(id, { topic: channel.topic, channel: channel.id, reader });
     }

@@ -147,8 +147,9 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
         group.start_node('recorder_node', 'sapientino_bag', 'recorder_node',
                          ['--ros-args', '--params-file', str(rec_params)])
     if args.view is not None:
+        viewer_params = write_params(layout.params_dir / 'viewer.yaml', {'port': args.view})
         group.start_node('viewer_node', 'sapientino_viewer', 'viewer_node',
-                         ['--ros-args', '-p', f'port:={args.view}'])
+                         ['--ros-args', '--params-file', str(viewer_params)])
         print(f'run.sh: Foxglove viewer on ws://127.0.0.1:{args.view} (layout: '
               f'foxglove/sapientino_layout.json; log {layout.log_dir / "viewer_node.log"})',
               flush=True)

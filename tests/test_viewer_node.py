@@ -1,0 +1,59 @@
+"""The viewer's doors: it listens on 127.0.0.1 unless told otherwise, and a client can publish
+into the ROS graph only when ``allow_client_publish`` is switched on."""
+
+import json
+import socket
+
+from std_msgs.msg import String
+
+from viewer_support import node_client, start_viewer
+
+
+def listening_addresses(port: int) -> set[str]:
+    """Local IPv4 addresses with a listening TCP socket on ``port`` (from /proc/net/tcp)."""
+    found = set()
+    for line in open('/proc/net/tcp').read().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        address, local_port = local.split(':')
+        if state == '0A' and int(local_port, 16) == port:   # 0A = LISTEN
+            found.add(socket.inet_ntoa(bytes.fromhex(address)[::-1]))
+    return found
+
+
+def port_of(address: str) -> int:
+    return int(address.rsplit(':', 1)[1])
+
+
+def test_listens_on_loopback_only_by_default_and_elsewhere_when_told(ros_graph):
+    _, address = start_viewer(ros_graph)
+    assert listening_addresses(port_of(address)) == {'127.0.0.1'}
+    _, anywhere = start_viewer(ros_graph, 'viewer_any', host='0.0.0.0')
+    assert anywhere.startswith('ws://0.0.0.0:')
+    assert listening_addresses(port_of(anywhere)) == {'0.0.0.0'}
+
+
+def client_lines(proc):
+    return [json.loads(line) for line in proc.log_path.read_text().splitlines()
+            if line.startswith('{')]
+
+
+def test_client_publish_is_refused_unless_switched_on(ros_graph):
+    g = ros_graph
+    received = g.collect(String, 'chatter')
+    _, closed = start_viewer(g)
+    refused = g.group.start('client_refused', [*node_client(), 'publish', closed, '/chatter',
+                                               'let me in', '60'])
+    g.spin_until(lambda: sum(e['event'] in ('sent', 'sendFailed')
+                             for e in client_lines(refused)) >= 10,
+                 timeout=40.0, what='the client trying to publish 10 times')
+    info = next(e['info'] for e in client_lines(refused) if e['event'] == 'serverInfo')
+    assert 'clientPublish' not in info['capabilities']
+    assert g.node.count_publishers('/chatter') == 0 and received == []
+
+    _, opened = start_viewer(g, 'viewer_open', allow_client_publish=True)
+    allowed = g.group.start('client_allowed', [*node_client(), 'publish', opened, '/chatter',
+                                               'hello robot', '60'])
+    g.spin_until(lambda: received, timeout=40.0, what='a client message on /chatter')
+    info = next(e['info'] for e in client_lines(allowed) if e['event'] == 'serverInfo')
+    assert 'clientPublish' in info['capabilities']
+    assert {m.data for m in received} == {'hello robot'}
