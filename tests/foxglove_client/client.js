@@ -3,6 +3,9 @@
 //     subscribes to the topics, decodes each message with @foxglove/rosmsg2-serialization
 //     against the schema the server advertised, prints one JSON line per message, exits after
 //     COUNT messages of every topic (or at the timeout, code 2).
+//   node client.js count URL TIMEOUT_S
+//     subscribes to every channel, decodes nothing, and on SIGINT/SIGTERM (or the timeout)
+//     prints the number of messages and bytes received (bench/viewer_overhead.py).
 //   node client.js publish URL TOPIC TEXT TIMEOUT_S
 //     advertises TOPIC as std_msgs/msg/String (cdr) and sends TEXT every 100 ms until TIMEOUT_S.
 // Every line printed is a JSON object: {"event": "serverInfo" | "advertise" | "message" | ...}.
@@ -31,7 +34,7 @@ if (mode === "subscribe") {
   const bySubscription = new Map();
   client.on("advertise", (channels) => {
     for (const channel of channels) {
-      print({ event: "advertise", topic: channel.topic, encoding: channel.encoding,
+      print({ event: "advertise", id: channel.id, topic: channel.topic, encoding: channel.encoding,
               schemaName: channel.schemaName, schemaEncoding: channel.schemaEncoding });
       if (!wanted.has(channel.topic)) continue;
       // cdr channels decode against their ros2msg schema; json ones are text; others (the
@@ -43,6 +46,20 @@ if (mode === "subscribe") {
           : { readMessage: (data) => ({ byteLength: data.byteLength }) };
       const id = client.subscribe(channel.id);
       bySubscription.set(id, { topic: channel.topic, channel: channel.id, reader });
+    }
+  });
+  // foxglove-sdk 0.30.3 now and then answers a subscription made right after the advertisement
+  // (while channels are still being added) with "Unknown channel ID"; subscribe again then.
+  client.on("status", ({ message }) => {
+    const match = /Unknown channel ID: (\d+)/.exec(message);
+    if (!match) return;
+    for (const [id, sub] of bySubscription) {
+      if (sub.channel !== Number(match[1])) continue;
+      bySubscription.delete(id);
+      setTimeout(() => {
+        print({ event: "resubscribe", channel: sub.channel });
+        bySubscription.set(client.subscribe(sub.channel), sub);
+      }, 100);
     }
   });
   client.on("unadvertise", (ids) => {
@@ -61,6 +78,17 @@ if (mode === "subscribe") {
       process.exit(0);
     }
   });
+} else if (mode === "count") {
+  const counts = { messages: 0, bytes: 0, channels: 0 };
+  const report = () => { print({ event: "counts", ...counts }); process.exit(0); };
+  clearTimeout(timeout);
+  setTimeout(report, Number(topicArg) * 1000);
+  process.on("SIGINT", report);
+  process.on("SIGTERM", report);
+  client.on("advertise", (channels) => {
+    for (const channel of channels) { client.subscribe(channel.id); counts.channels += 1; }
+  });
+  client.on("message", ({ data }) => { counts.messages += 1; counts.bytes += data.byteLength; });
 } else if (mode === "publish") {
   const definition = "string data\n";
   const writer = new MessageWriter(parse(definition, { ros2: true }));

@@ -2,7 +2,8 @@
 
 No ROS here. The Foxglove SDK calls a server listener from its own threads; the node must touch
 rclpy only from its executor, so the listener only records the request (a thread-safe queue and
-an event) and the node's timer acts on it.
+an event) and wakes the node (an rclpy guard condition, whose trigger is thread-safe); the node
+acts on it in its executor.
 
 Client publishing is refused twice: the server does not offer the ``clientPublish``
 capability unless it is switched on, and this listener drops client channels and data when it
@@ -42,17 +43,20 @@ class ClientEvents:
     """A Foxglove ``ServerListener``: subscription changes wake the node; client publishing is
     queued only when ``allow_publish`` is true."""
 
-    def __init__(self, allow_publish: bool = False) -> None:
+    def __init__(self, allow_publish: bool = False, wake=lambda: None) -> None:
         self.allow_publish = allow_publish
+        self.wake = wake        # called from the server's threads: must be thread-safe
         self.subscriptions_changed = threading.Event()
         self.published: queue.SimpleQueue = queue.SimpleQueue()
         self.refused = 0        # client messages dropped because publishing is off
 
     def on_subscribe(self, client, channel) -> None:
         self.subscriptions_changed.set()
+        self.wake()
 
     def on_unsubscribe(self, client, channel) -> None:
         self.subscriptions_changed.set()
+        self.wake()
 
     def on_client_advertise(self, client, channel) -> None:
         if not self.allow_publish:
@@ -60,6 +64,7 @@ class ClientEvents:
             return
         self.published.put(ClientAdvertise(client.id, channel.id, channel.topic,
                                            channel.encoding, channel.schema_name))
+        self.wake()
 
     def on_client_unadvertise(self, client, client_channel_id: int) -> None:
         if self.allow_publish:
@@ -70,6 +75,7 @@ class ClientEvents:
             self.refused += 1
             return
         self.published.put(ClientData(client.id, client_channel_id, bytes(data)))
+        self.wake()
 
     def pending(self) -> list:
         items = []

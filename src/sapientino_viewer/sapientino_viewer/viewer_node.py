@@ -16,7 +16,8 @@ Derived channels per robot namespace ``NS`` (one with a ``NS/dfa/step`` topic), 
 Parameters: ``host`` (default 127.0.0.1: an open port on a robot's network is a door),
 ``port`` (8765; 0 picks a free one), ``allow_client_publish`` (false: clients cannot publish to
 ROS), ``exclude`` (regex of topics not to advertise), ``discovery_period`` (s),
-``batch_period`` (s), ``trail_length`` (points). No services are offered to clients.
+``batch_period`` (s), ``derived_period`` (s between two updates of the derived channels),
+``trail_length`` (points). No services are offered to clients.
 """
 
 from __future__ import annotations
@@ -114,8 +115,13 @@ class ViewerNode(Node):
         param = self.get_parameter
         self.selection = TopicSelection([], param('exclude').value, False)
         self.trail_length = int(param('trail_length').value)
+        self.declare_parameter('derived_period', 0.2)
+        self.derived_period_ns = int(float(param('derived_period').value) * 1e9)
+        self.last_derived_ns = 0
         allow_publish = bool(param('allow_client_publish').value)
-        self.events = ClientEvents(allow_publish)
+        # Wakes the executor from the server's threads when a client subscribes or publishes.
+        self.wake = self.create_guard_condition(self.on_client_request)
+        self.events = ClientEvents(allow_publish, self.wake.trigger)
         self.fg = foxglove.Context()
         host, port = str(param('host').value), int(param('port').value)
         self.server = foxglove.start_server(
@@ -131,7 +137,10 @@ class ViewerNode(Node):
         self.client_publishers: dict[tuple[int, int], object] = {}
         self.batch_group = TakenInBatches()
         self.create_timer(float(param('discovery_period').value), self.discover)
-        self.create_timer(float(param('batch_period').value), self.take_and_forward)
+        # Runs only while something is subscribed: with no client the viewer only discovers.
+        self.batch_timer = self.create_timer(float(param('batch_period').value),
+                                             self.take_and_forward)
+        self.batch_timer.cancel()
         # print, not only the log: the launcher and users read this line
         print(f'[viewer] Foxglove WebSocket server on {self.address} (client publish '
               f'{"ON" if allow_publish else "off"}); in Foxglove: Open connection > '
@@ -179,7 +188,11 @@ class ViewerNode(Node):
         self.topics[topic] = ForwardedTopic(topic, type_name, channel)
 
     def remove_topic(self, topic: str) -> None:
-        forwarded = self.topics.pop(topic)
+        forwarded = self.topics[topic]
+        if forwarded.subscription is not None:
+            # what arrived before the publisher left (the end of a replayed bag)
+            self.take_and_forward()
+        del self.topics[topic]
         self.absent.pop(topic, None)
         self.get_logger().info(f'{topic} is gone from the graph: channel closed')
         if forwarded.subscription is not None:
@@ -198,6 +211,11 @@ class ViewerNode(Node):
         self.get_logger().info(f'robot {namespace or "/"}: derived channels '
                                f'{namespace}/viewer/{{trail,dfa_graph,dfa,action,success_rate}}')
 
+    def on_client_request(self) -> None:
+        if self.events.subscriptions_changed.is_set():
+            self.update_subscriptions()
+        self.serve_client_publishing()
+
     def update_subscriptions(self) -> None:
         """Subscribe to what a client (directly or through a derived channel) watches only."""
         self.events.subscriptions_changed.clear()
@@ -209,6 +227,11 @@ class ViewerNode(Node):
             elif not wanted and forwarded.subscription is not None:
                 self.destroy_subscription(forwarded.subscription)
                 forwarded.subscription = None
+        if any(f.subscription is not None for f in self.topics.values()):
+            if self.batch_timer.is_canceled():
+                self.batch_timer.reset()
+        elif not self.batch_timer.is_canceled():
+            self.batch_timer.cancel()
 
     def subscribe(self, forwarded: ForwardedTopic) -> None:
         publishers = self.get_publishers_info_by_topic(forwarded.name)
@@ -224,9 +247,6 @@ class ViewerNode(Node):
 
     # --- messages ----------------------------------------------------------------------------
     def take_and_forward(self) -> None:
-        if self.events.subscriptions_changed.is_set():
-            self.update_subscriptions()
-        self.serve_client_publishing()
         batch = []
         for forwarded in self.topics.values():
             if forwarded.subscription is None:
@@ -242,8 +262,10 @@ class ViewerNode(Node):
                 if name is not None and robot.watched():
                     self.derive(robot.view, name, data)
         now = time.time_ns()
-        for robot in self.robots.values():
-            self.publish_derived(robot, now)
+        if now - self.last_derived_ns >= self.derived_period_ns:
+            self.last_derived_ns = now
+            for robot in self.robots.values():
+                self.publish_derived(robot, now)
 
     def derive(self, view: RobotView, name: str, data: bytes) -> None:
         try:

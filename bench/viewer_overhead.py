@@ -1,0 +1,164 @@
+#!/usr/bin/env python3
+"""What the live viewer costs: lockstep training throughput without it, with it and no client,
+and with one Foxglove client subscribed to every channel.
+
+Runs ``./run.sh --no-record --episodes N --seed S`` three ways, in rotating order ``--rounds``
+times so the shared machine's changing load falls on all alike: ``off`` (no viewer), ``idle``
+(``--view``, nobody connected) and ``client`` (``--view`` and Foxglove's own client,
+tests/foxglove_client/client.js in ``count`` mode, subscribed to every advertised channel: every
+ROS topic and every derived channel, more than a layout shows). The seed makes every run do the
+same work (checked). The throughput is the agent's own ``steps_per_s`` from ``summary.json``.
+The viewer's CPU time is sampled from ``/proc``.
+
+    bash -c 'source scripts/setup_env.sh && sapi_setup && nice -n 10 python bench/viewer_overhead.py'
+
+Cost = 1 - mean(steps/s of a mode) / mean(steps/s off); targets: idle not measurable, one client
+<= 5 % (issue 19). Prints a markdown table and writes ``<work-dir>/viewer_overhead.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CLIENT = ROOT / 'tests' / 'foxglove_client' / 'client.js'
+MODES = ('off', 'idle', 'client')
+TARGET_CLIENT = 0.05
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(('127.0.0.1', port)) == 0
+
+
+def viewer_cpu_seconds(run_dir: Path) -> float | None:
+    """CPU seconds (user + system) so far of the viewer process started for ``run_dir``."""
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
+            fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        if str(run_dir) in cmdline and 'viewer_node' in cmdline:
+            return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    return None
+
+
+def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dict:
+    run_dir = work / label
+    port = free_port()
+    argv = [str(ROOT / 'run.sh'), '--map', args.map, '--episodes', str(args.episodes),
+            '--seed', str(args.seed), '--max-episode-steps', str(args.max_episode_steps),
+            '--run-dir', str(run_dir), '--no-record']
+    if mode != 'off':
+        argv += ['--view', str(port)]
+    log_path = work / f'{label}.log'
+    client = None
+    client_out = work / f'{label}.client.jsonl'
+    cpu = None
+    started = time.monotonic()
+    with open(log_path, 'w') as log:
+        proc = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        try:
+            while proc.poll() is None:
+                if time.monotonic() - started > args.timeout:
+                    raise SystemExit(f'viewer_overhead: {label} ran over {args.timeout:.0f} s; '
+                                     f'see {log_path}')
+                if mode == 'client' and client is None and listening(port):
+                    client = subprocess.Popen(
+                        ['node', str(CLIENT), 'count', f'ws://127.0.0.1:{port}',
+                         str(args.timeout)], stdout=open(client_out, 'w'),
+                        stderr=subprocess.STDOUT, start_new_session=True)
+                if mode != 'off':
+                    cpu = viewer_cpu_seconds(run_dir) or cpu
+                time.sleep(0.2)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+            if client is not None:
+                client.send_signal(signal.SIGTERM)
+                client.wait(10)
+    summary_path = run_dir / 'summary.json'
+    if proc.returncode != 0 or not summary_path.exists():
+        raise SystemExit(f'viewer_overhead: {label} failed (exit {proc.returncode}); '
+                         f'see {log_path}')
+    summary = json.loads(summary_path.read_text())
+    result = {'label': label, 'mode': mode, 'steps_per_s': summary['steps_per_s'],
+              'env_steps': summary['env_steps'], 'updates': summary['updates'],
+              'agent_wall_s': summary['wall_time_s'], 'viewer_cpu_s': cpu}
+    if mode == 'client':
+        counts = [json.loads(line) for line in client_out.read_text().splitlines()
+                  if line.startswith('{"event":"counts"')]
+        if not counts or counts[-1]['messages'] == 0:
+            raise SystemExit(f'viewer_overhead: {label}: the client received nothing; see '
+                             f'{client_out}')
+        result['client'] = counts[-1]
+    print(f'  {label:<10} {result["steps_per_s"]:7.1f} steps/s  {result["env_steps"]} steps  '
+          f'viewer cpu {cpu}  {result.get("client", "")}', flush=True)
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--rounds', type=int, default=3,
+                        help='rounds of the three modes, order rotating (default: 3)')
+    parser.add_argument('--episodes', type=int, default=15, help='episodes per run (default: 15)')
+    parser.add_argument('--max-episode-steps', type=int, default=500)
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--map', default='map2_easy')
+    parser.add_argument('--timeout', type=float, default=600.0)
+    parser.add_argument('--work-dir', type=Path, default=None)
+    args = parser.parse_args(argv)
+    work = (args.work_dir or Path(tempfile.mkdtemp(prefix='viewer_overhead_'))).resolve()
+    work.mkdir(parents=True, exist_ok=True)
+    print(f'viewer_overhead: {args.rounds} rounds of ./run.sh --no-record --map {args.map} '
+          f'--episodes {args.episodes} --seed {args.seed} [--view [+ client]]; in {work}',
+          flush=True)
+    runs = []
+    for index in range(args.rounds):
+        order = MODES[index % 3:] + MODES[:index % 3]
+        for mode in order:
+            runs.append(run_once(work, f'{index}_{mode}', mode, args))
+    work_done = {(r['env_steps'], r['updates']) for r in runs}
+    if len(work_done) != 1:
+        print(f'viewer_overhead: warning: runs did different work: {sorted(work_done)}',
+              file=sys.stderr)
+    mean = {m: statistics.mean(r['steps_per_s'] for r in runs if r['mode'] == m) for m in MODES}
+    cost = {m: round(1.0 - mean[m] / mean['off'], 4) for m in ('idle', 'client')}
+    print('\n| run | viewer | env steps | agent wall (s) | steps/s | viewer CPU (s) | '
+          'client messages |')
+    print('|---|---|---|---|---|---|---|')
+    for r in runs:
+        print(f'| {r["label"]} | {r["mode"]} | {r["env_steps"]} | {r["agent_wall_s"]} | '
+              f'{r["steps_per_s"]} | {r["viewer_cpu_s"] if r["viewer_cpu_s"] is not None else ""}'
+              f' | {r.get("client", {}).get("messages", "")} |')
+    print(f'\nmean steps/s: off {mean["off"]:.1f}, idle {mean["idle"]:.1f} (cost '
+          f'{cost["idle"]:.1%}), one client {mean["client"]:.1f} (cost {cost["client"]:.1%}; '
+          f'target <= {TARGET_CLIENT:.0%}: {"met" if cost["client"] <= TARGET_CLIENT else "NOT met"})')
+    (work / 'viewer_overhead.json').write_text(json.dumps(
+        {'runs': runs, 'mean_steps_per_s': mean, 'cost': cost}, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
