@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'sapientino_gym'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Sapientino team',
+    maintainer_email='sapientino@example.com',
+    description='Gymnasium environment over the ROS graph: any robot of the contract, '
+                'rewarded by the DFA monitor.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'check_env = sapientino_gym.check:main',
+        ],
+    },
+)
