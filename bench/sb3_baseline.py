@@ -7,6 +7,15 @@ terminates on goal or failure and is truncated at the time limit (gymnasium's ``
 SB3 bootstraps through truncations). Evaluation is ours (:func:`crm_agent.evaluation.evaluate`:
 100 random starts + the fixed start), every ``eval_every`` finished training episodes.
 
+With ``through_graph=True`` (``--through-graph``) SB3 trains on the same task through the ROS
+graph instead: ``sim_node`` (lockstep) and ``monitor_node`` as processes on a domain of their
+own, and ``SapientinoRos-v0`` (package ``sapientino_gym``) between them and SB3; the observation
+and reward are the same (the monitor's reward from the same task and gamma). Evaluation stays
+headless (the same dynamics, map and task, far faster than stepping the graph).
+
+    bash -c 'source scripts/setup_env.sh && sapi_setup && python bench/sb3_baseline.py \
+        --map map1_easy --episodes 30 [--through-graph]'
+
 Hyperparameters (:data:`SB3_DQN_KWARGS`): the rl-baselines3-zoo DQN settings for LunarLander-v2,
 the closest zoo task (discrete actions, shaped dense reward, episodes of hundreds of steps) --
 what a user copies rather than SB3's Atari-oriented defaults (target update every 10,000 steps,
@@ -15,8 +24,12 @@ learning rate 1e-4, 1e6 buffer), which barely move within a few hundred episodes
 
 from __future__ import annotations
 
+import argparse
+import contextlib
+import json
+import os
 import time
-from typing import Any
+from typing import Any, Iterator
 
 import gymnasium as gym
 import numpy as np
@@ -95,9 +108,47 @@ def make_env(map_name: str, task: Task, max_episode_steps: int = 500,
     return DfaTaskWrapper(env, task)
 
 
+class SuccessInfo(gym.Wrapper):
+    """``info['is_success']`` (what SB3 and the budget callback read) from the monitor's."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info['is_success'] = bool(info['success'])
+        return obs, reward, terminated, truncated, info
+
+
+@contextlib.contextmanager
+def graph_env(map_name: str, task_string: str, gamma: float, seed: int,
+              max_episode_steps: int = 500, random_start: bool = True) -> Iterator[gym.Env]:
+    """``SapientinoRos-v0`` over sim_node + monitor_node processes, stopped on exit."""
+    import sapientino_gym  # noqa: F401  registers SapientinoRos-v0
+    from sapientino_launch.process_group import ProcessGroup, ros_args
+    from sapientino_launch.ros_domain import reserve_domain
+
+    lease = reserve_domain()
+    env_vars = dict(os.environ)
+    env_vars.update(lease.env())
+    group = ProcessGroup(env=env_vars)
+    env = None
+    try:
+        group.start_node('sim_node', 'sapientino_sim', 'sim_node', ros_args(params={
+            'map': map_name, 'mode': 'lockstep', 'random_start': random_start, 'seed': seed}))
+        group.start_node('monitor_node', 'automaton_monitor', 'monitor_node', ros_args(params={
+            'task': task_string, 'mode': 'lockstep', 'gamma': gamma}))
+        env = SuccessInfo(gym.make('SapientinoRos-v0', max_episode_steps=max_episode_steps,
+                                   timeout=30.0, domain_id=lease.domain_id))
+        yield env
+    finally:
+        if env is not None:
+            env.close()
+        group.stop()
+        lease.release()
+
+
 def train_sb3(map_name: str, task_string: str, seed: int, episodes: int, eval_every: int = 10,
               eval_starts: int = 100, max_episode_steps: int = 500,
-              max_env_steps: int | None = None, **overrides: Any) -> dict:
+              max_env_steps: int | None = None, through_graph: bool = False,
+              **overrides: Any) -> dict:
     """Train SB3 DQN for ``episodes`` training episodes; evaluate every ``eval_every``.
 
     Returns a dict shaped like ``crm_agent.headless_trainer.TrainResult.to_dict()`` (the keys the
@@ -105,15 +156,34 @@ def train_sb3(map_name: str, task_string: str, seed: int, episodes: int, eval_ev
     ``mean_length``, ``fixed_start_success``, ``fixed_start_length``, ``solved``).
     """
     import torch
-    from stable_baselines3 import DQN
-    from stable_baselines3.common.callbacks import BaseCallback
 
     torch.set_num_threads(1)
     kwargs = {**SB3_DQN_KWARGS, **overrides}
     task = Task.from_task_string(task_string, RewardSettings(gamma=kwargs['gamma']))
+    if through_graph:
+        from sapientino_sim.dynamics import Dynamics
+        from sapientino_sim.maps import load_map
+
+        with graph_env(map_name, task_string, kwargs['gamma'], seed,
+                       max_episode_steps) as env:
+            return _train(env, load_map(map_name), Dynamics(), task, seed, episodes,
+                          eval_every, eval_starts, max_episode_steps, max_env_steps, kwargs)
     env = make_env(map_name, task, max_episode_steps)
     env.reset(seed=seed)
-    grid, dyn = env.unwrapped.grid, env.unwrapped.dyn
+    return _train(env, env.unwrapped.grid, env.unwrapped.dyn, task, seed, episodes, eval_every,
+                  eval_starts, max_episode_steps, max_env_steps, kwargs)
+
+
+def _train(env: gym.Env, grid, dyn, task: Task, seed: int, episodes: int, eval_every: int,
+           eval_starts: int, max_episode_steps: int, max_env_steps: int | None,
+           kwargs: dict) -> dict:
+    """SB3 DQN on ``env`` (headless or through the graph); evaluation on ``grid``/``dyn``."""
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    if task.n_states + OBS_DIM != env.observation_space.shape[0]:
+        raise ValueError(f'the environment observes {env.observation_space.shape[0]} values, '
+                         f'the task needs {OBS_DIM} + {task.n_states}')
     model = DQN('MlpPolicy', env, seed=seed, verbose=0, device='cpu', **kwargs)
     evaluations: list[dict] = []
     wall_start = time.monotonic()
@@ -154,3 +224,31 @@ def train_sb3(map_name: str, task_string: str, seed: int, episodes: int, eval_ev
             'wall_s': round(wall, 3), 'sps': round(model.num_timesteps / max(wall, 1e-9), 1),
             'training_success_rate': budget.successes / max(budget.finished, 1),
             'evaluations': evaluations, 'hyperparameters': dict(kwargs)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--map', default='map1_easy')
+    parser.add_argument('--task', default=None, help='default: the seed task of the map')
+    parser.add_argument('--episodes', type=int, default=30)
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--max-episode-steps', type=int, default=500)
+    parser.add_argument('--eval-every', type=int, default=10)
+    parser.add_argument('--eval-starts', type=int, default=100)
+    parser.add_argument('--through-graph', action='store_true',
+                        help='train through sim_node + monitor_node (SapientinoRos-v0) instead '
+                             'of the headless Sapientino-v0')
+    args = parser.parse_args(argv)
+    from sapientino_sim.maps import SEED_TASKS
+
+    task = args.task or ','.join(SEED_TASKS[args.map])
+    result = train_sb3(args.map, task, args.seed, args.episodes, args.eval_every,
+                       args.eval_starts, args.max_episode_steps,
+                       through_graph=args.through_graph)
+    result['through_graph'] = args.through_graph
+    print(json.dumps({k: v for k, v in result.items() if k != 'hyperparameters'}, indent=1))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,6 +1,9 @@
 """SapientinoRos-v0 over a real graph (sim_node + monitor_node processes): gymnasium's checker,
 stable-baselines3 DQN trained through it, the vector version over namespaces, real time."""
 
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -12,7 +15,7 @@ from automaton_monitor.monitor import StepRecord
 from sapientino_gym.env import SapientinoRosEnv, SapientinoRosVectorEnv
 from sapientino_launch.process_group import ros_args
 
-STEP_QOS = 100
+BENCH = Path(__file__).resolve().parents[1] / 'bench'
 
 
 def start_robot(g, namespace='', map_name='map1_easy', task='blue', mode='lockstep', **sim):
@@ -114,3 +117,17 @@ def test_realtime_mode_drives_a_robot_on_its_own_clock(ros_graph):
         assert reward == pytest.approx(env.robot.task.step(info['dfa_state'], None).reward)
     finally:
         env.close()
+
+
+def test_sb3_baseline_runs_through_the_graph_as_well_as_headless():
+    """bench/sb3_baseline.py's flag: the same training loop, stepping sim_node + monitor_node."""
+    sys.path.insert(0, str(BENCH))
+    from sb3_baseline import train_sb3
+
+    common = dict(map_name='map1_easy', task_string='blue', seed=0, episodes=2, eval_every=0,
+                  eval_starts=2, max_episode_steps=30, learning_starts=20, batch_size=16)
+    graph = train_sb3(**common, through_graph=True)
+    headless = train_sb3(**common)
+    assert graph['episodes'] == headless['episodes'] == 2
+    assert graph['env_steps'] == headless['env_steps'] == 60     # two time limits of 30
+    assert graph['evaluations'][-1]['episodes'] == headless['evaluations'][-1]['episodes']
