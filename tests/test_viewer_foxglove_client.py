@@ -22,7 +22,9 @@ from sapientino_launch.process_group import ros_args
 from test_run_sh import assert_no_survivors, start_run, wait_for
 from viewer_support import node_client, start_viewer
 
-SAMPLE_BAG = Path(__file__).resolve().parents[1] / 'bags' / 'sample'
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE_BAG = ROOT / 'bags' / 'sample'
+LAYOUT = ROOT / 'foxglove' / 'sapientino_layout.json'
 
 STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -136,24 +138,50 @@ def test_run_sh_view_shows_training_live_with_derived_channels(tmp_path):
     assert_no_survivors(run_dir)
 
 
-def test_replay_view_plays_a_bag_to_foxglove(ros_graph):
-    """``replay BAG --view PORT``: playback waits for the client, which decodes the bag's odom."""
+def layout_topics() -> set[str]:
+    """Every topic a panel of foxglove/sapientino_layout.json reads."""
+    layout = json.loads(LAYOUT.read_text())
+    topics = set()
+    for panel_id, config in layout['configById'].items():
+        if panel_id.startswith('3D!'):
+            topics |= set(config['topics'])
+        elif panel_id.startswith('Plot!'):
+            topics |= {p['value'].split('.')[0] for p in config['paths']}
+        elif panel_id.startswith('RawMessages!'):
+            topics.add(config['topicPath'])
+    return topics
+
+
+def test_replay_view_plays_a_bag_to_foxglove_with_every_topic_of_the_layout(ros_graph):
+    """``replay BAG --view PORT``: playback waits for the client; the client decodes the bag's
+    odometry, the derived channels work from a bag as live, and every topic the layout shows is
+    advertised."""
     g = ros_graph
     bag = BagReader(SAMPLE_BAG)
-    recorded = [decoded for message, decoded in bag.decoded(['/odom'])][:3]
+    recorded = {(m.header.stamp.sec, m.header.stamp.nanosec): m
+                for _, m in bag.decoded(['/odom'])}
+    formula = json.loads(next(m for _, m in bag.decoded(['/dfa/description'])).data)['formula']
     port = free_port()
     replay = g.start_node('replay', 'sapientino_bag', 'replay',
-                          [str(SAMPLE_BAG), '--view', str(port), '--topics', '/odom',
-                           '/dfa/state', '--duration', '20'])
+                          [str(SAMPLE_BAG), '--view', str(port)])
     g.spin_until(lambda: 'waiting for a Foxglove client' in replay.log_path.read_text()
                  and f'Foxglove WebSocket server on ws://127.0.0.1:{port}'
                  in replay.log_path.read_text(), what='replay waiting for a client')
     client = g.group.start('client', [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
-                                      '/odom', '3', '60'])
+                                      '/odom,/viewer/dfa,/viewer/success_rate', '3', '60'])
     g.spin_until(lambda: client.popen.poll() is not None, timeout=60.0,
                  what='the Foxglove client receiving the bag')
     assert client.popen.returncode == 0, client.log_path.read_text()[-3000:]
-    odom = [e['decoded'] for e in events(client.log_path) if e['event'] == 'message']
-    assert [(o['pose']['pose']['position']['x'], o['pose']['pose']['position']['y'])
-            for o in odom] == [(r.pose.pose.position.x, r.pose.pose.position.y)
-                               for r in recorded]
+    lines = events(client.log_path)
+    advertised = {e['topic'] for e in lines if e['event'] == 'advertise'}
+    assert layout_topics() <= advertised, layout_topics() - advertised
+    got = {}
+    for e in lines:
+        if e['event'] == 'message':
+            got.setdefault(e['topic'], []).append(e['decoded'])
+    for odom in got['/odom']:
+        stamp = odom['header']['stamp']
+        published = recorded[(stamp['sec'], stamp['nanosec'])].pose.pose.position
+        assert (odom['pose']['pose']['position']['x'],
+                odom['pose']['pose']['position']['y']) == (published.x, published.y)
+    assert {d['formula'] for d in got['/viewer/dfa']} == {formula}

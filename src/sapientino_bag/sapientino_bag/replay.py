@@ -246,11 +246,12 @@ def start_viewer(port: int, ros_argv: list[str]) -> subprocess.Popen:
 
 
 def wait_for_viewer_client(player: Player) -> None:
-    """Hold playback until someone (the viewer, for a Foxglove client) subscribes."""
+    """Hold playback until the viewer subscribes to a played topic (it does so for a client)."""
     print('[replay] waiting for a Foxglove client to subscribe before playing', file=sys.stderr,
           flush=True)
     while player.context.ok() and not any(
-            p.get_subscription_count() for p in player.publishers_by_topic.values()):
+            info.node_name == 'viewer' for p in player.publishers_by_topic.values()
+            for info in player.get_subscriptions_info_by_topic(p.topic_name)):
         player.services_executor.spin_once(timeout_sec=0.05)
 
 

@@ -224,6 +224,7 @@ class ViewerNode(Node):
             wanted = forwarded.channel.has_sinks() or topic in needed
             if wanted and forwarded.subscription is None:
                 self.subscribe(forwarded)
+                self.get_logger().info(f'forwarding {topic}')
             elif not wanted and forwarded.subscription is not None:
                 self.destroy_subscription(forwarded.subscription)
                 forwarded.subscription = None
