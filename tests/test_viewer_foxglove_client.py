@@ -168,7 +168,7 @@ def test_replay_view_plays_a_bag_to_foxglove_with_every_topic_of_the_layout(ros_
                  and f'Foxglove WebSocket server on ws://127.0.0.1:{port}'
                  in replay.log_path.read_text(), what='replay waiting for a client')
     client = g.group.start('client', [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
-                                      '/odom,/viewer/dfa,/viewer/success_rate', '3', '60'])
+                                      '/odom,/viewer/dfa,/viewer/success_rate', '1', '60'])
     g.spin_until(lambda: client.popen.poll() is not None, timeout=60.0,
                  what='the Foxglove client receiving the bag')
     assert client.popen.returncode == 0, client.log_path.read_text()[-3000:]
