@@ -111,9 +111,12 @@ class SapientinoRosVectorEnv(VectorEnv):
     def __init__(self, namespaces: list[str], mode: str = 'lockstep',
                  max_episode_steps: int = 500, extent=None, control_period: float = 1.0,
                  timeout: float = 10.0, turn_deg: float = 30.0, accel: float = 0.1,
-                 dt: float = 1.0, domain_id: int | None = None) -> None:
+                 dt: float = 1.0, domain_id: int | None = None,
+                 num_envs: int | None = None) -> None:
         if not namespaces:
             raise ValueError('namespaces must name at least one robot')
+        if num_envs is not None and num_envs != len(namespaces):     # gymnasium.make_vec's
+            raise ValueError(f'num_envs={num_envs} but {len(namespaces)} namespaces')
         self.graph = GraphConnection('sapientino_gym_vector', domain_id)
         try:
             self.robots = [RosRobot(self.graph, ns, mode, _extent(extent),

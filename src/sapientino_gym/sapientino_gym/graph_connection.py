@@ -29,7 +29,7 @@ class GraphConnection:
         deadline = time.monotonic() + timeout
         while not condition():
             if time.monotonic() > deadline:
-                raise TimeoutError(f'sapientino_gym: no {what} within {timeout:.0f} s '
+                raise TimeoutError(f'sapientino_gym: no {what} within {timeout:g} s '
                                    '(is the robot / monitor running on this ROS domain?)')
             self.executor.spin_once(timeout_sec=0.05)
 
