@@ -8,7 +8,9 @@ times so the shared machine's changing load falls on all alike: ``off`` (no view
 tests/foxglove_client/client.js in ``count`` mode, subscribed to every advertised channel: every
 ROS topic and every derived channel, more than a layout shows). The seed makes every run do the
 same work (checked). The throughput is the agent's own ``steps_per_s`` from ``summary.json``.
-The viewer's CPU time is sampled from ``/proc``.
+The CPU time of every node is sampled from ``/proc``: the viewer's CPU as a share of the other
+nodes' is what it takes from a CPU-bound graph, a measure much less noisy than steps/s on a
+shared machine.
 
     bash -c 'source scripts/setup_env.sh && sapi_setup && nice -n 10 python bench/viewer_overhead.py'
 
@@ -47,8 +49,12 @@ def listening(port: int) -> bool:
         return s.connect_ex(('127.0.0.1', port)) == 0
 
 
-def viewer_cpu_seconds(run_dir: Path) -> float | None:
-    """CPU seconds (user + system) so far of the viewer process started for ``run_dir``."""
+NODES = ('sim_node', 'monitor_node', 'agent_node', 'viewer_node')
+
+
+def node_cpu_seconds(run_dir: Path) -> dict[str, float]:
+    """CPU seconds (user + system) so far of each node process started for ``run_dir``."""
+    found = {}
     for entry in Path('/proc').iterdir():
         if not entry.name.isdigit():
             continue
@@ -57,9 +63,12 @@ def viewer_cpu_seconds(run_dir: Path) -> float | None:
             fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
         except OSError:
             continue
-        if str(run_dir) in cmdline and 'viewer_node' in cmdline:
-            return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-    return None
+        if str(run_dir) not in cmdline or '--params-file' not in cmdline:
+            continue
+        name = next((n for n in NODES if n in cmdline), None)
+        if name is not None:
+            found[name] = (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    return found
 
 
 def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dict:
@@ -73,7 +82,7 @@ def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dic
     log_path = work / f'{label}.log'
     client = None
     client_out = work / f'{label}.client.jsonl'
-    cpu = None
+    cpu: dict[str, float] = {}
     started = time.monotonic()
     with open(log_path, 'w') as log:
         proc = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
@@ -88,8 +97,7 @@ def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dic
                         ['node', str(CLIENT), 'count', f'ws://127.0.0.1:{port}',
                          str(args.timeout)], stdout=open(client_out, 'w'),
                         stderr=subprocess.STDOUT, start_new_session=True)
-                if mode != 'off':
-                    cpu = viewer_cpu_seconds(run_dir) or cpu
+                cpu.update(node_cpu_seconds(run_dir))  # the last sample before each exits
                 time.sleep(0.2)
         finally:
             if proc.poll() is None:
@@ -105,7 +113,12 @@ def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dic
     summary = json.loads(summary_path.read_text())
     result = {'label': label, 'mode': mode, 'steps_per_s': summary['steps_per_s'],
               'env_steps': summary['env_steps'], 'updates': summary['updates'],
-              'agent_wall_s': summary['wall_time_s'], 'viewer_cpu_s': cpu}
+              'agent_wall_s': summary['wall_time_s'],
+              'cpu_s': {n: round(cpu[n], 2) for n in NODES if n in cpu}}
+    graph_cpu = sum(v for n, v in cpu.items() if n != 'viewer_node')
+    # The viewer's CPU as a share of the graph's: what it takes from training where the graph
+    # is CPU-bound, and far less noisy on a shared machine than steps/s.
+    result['viewer_cpu_share'] = round(cpu.get('viewer_node', 0.0) / max(graph_cpu, 1e-9), 4)
     if mode == 'client':
         counts = [json.loads(line) for line in client_out.read_text().splitlines()
                   if line.startswith('{"event":"counts"')]
@@ -114,7 +127,7 @@ def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dic
                              f'{client_out}')
         result['client'] = counts[-1]
     print(f'  {label:<10} {result["steps_per_s"]:7.1f} steps/s  {result["env_steps"]} steps  '
-          f'viewer cpu {cpu}  {result.get("client", "")}', flush=True)
+          f'cpu {result["cpu_s"]}  {result.get("client", "")}', flush=True)
     return result
 
 
@@ -145,18 +158,24 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
     mean = {m: statistics.mean(r['steps_per_s'] for r in runs if r['mode'] == m) for m in MODES}
     cost = {m: round(1.0 - mean[m] / mean['off'], 4) for m in ('idle', 'client')}
-    print('\n| run | viewer | env steps | agent wall (s) | steps/s | viewer CPU (s) | '
-          'client messages |')
-    print('|---|---|---|---|---|---|---|')
+    print('\n| run | viewer | env steps | agent wall (s) | steps/s | CPU s: sim, monitor, '
+          'agent, viewer | viewer CPU / graph CPU | client messages |')
+    print('|---|---|---|---|---|---|---|---|')
     for r in runs:
+        cpu_text = ', '.join(str(r['cpu_s'].get(n, '-')) for n in NODES)
         print(f'| {r["label"]} | {r["mode"]} | {r["env_steps"]} | {r["agent_wall_s"]} | '
-              f'{r["steps_per_s"]} | {r["viewer_cpu_s"] if r["viewer_cpu_s"] is not None else ""}'
-              f' | {r.get("client", {}).get("messages", "")} |')
+              f'{r["steps_per_s"]} | {cpu_text} | {r["viewer_cpu_share"]:.1%} | '
+              f'{r.get("client", {}).get("messages", "")} |')
+    share = {m: statistics.mean(r['viewer_cpu_share'] for r in runs if r['mode'] == m)
+             for m in ('idle', 'client')}
     print(f'\nmean steps/s: off {mean["off"]:.1f}, idle {mean["idle"]:.1f} (cost '
           f'{cost["idle"]:.1%}), one client {mean["client"]:.1f} (cost {cost["client"]:.1%}; '
-          f'target <= {TARGET_CLIENT:.0%}: {"met" if cost["client"] <= TARGET_CLIENT else "NOT met"})')
+          f'target <= {TARGET_CLIENT:.0%}: {"met" if cost["client"] <= TARGET_CLIENT else "NOT met"})'
+          f'\nviewer CPU / graph CPU: idle {share["idle"]:.1%} (its start-up included), one '
+          f'client {share["client"]:.1%}')
     (work / 'viewer_overhead.json').write_text(json.dumps(
-        {'runs': runs, 'mean_steps_per_s': mean, 'cost': cost}, indent=2))
+        {'runs': runs, 'mean_steps_per_s': mean, 'cost': cost, 'viewer_cpu_share': share},
+        indent=2))
     return 0
 
 

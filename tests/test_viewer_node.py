@@ -57,3 +57,29 @@ def test_client_publish_is_refused_unless_switched_on(ros_graph):
     info = next(e['info'] for e in client_lines(allowed) if e['event'] == 'serverInfo')
     assert 'clientPublish' in info['capabilities']
     assert {m.data for m in received} == {'hello robot'}
+
+
+def test_subscribes_only_while_a_client_watches(ros_graph):
+    """No client: the viewer advertises the topic but takes nothing from the graph; a client's
+    subscription makes it subscribe; the client leaving makes it unsubscribe."""
+    g = ros_graph
+    chatter = g.node.create_publisher(String, 'chatter', 10)
+    _, address = start_viewer(g)
+    timer = g.node.create_timer(0.05, lambda: chatter.publish(String(data='hi')))
+    # a client that subscribes to nothing: /chatter advertised, nothing taken from the graph
+    idle = g.group.start('idle_client', [*node_client(), 'subscribe', address, '/none', '1',
+                                         '60'])
+    g.spin_until(lambda: any(e['event'] == 'advertise' and e['topic'] == '/chatter'
+                             for e in client_lines(idle)), timeout=40.0,
+                 what='/chatter advertised to the idle client')
+    assert chatter.get_subscription_count() == 0
+    client = g.group.start('client', [*node_client(), 'subscribe', address, '/chatter', '5',
+                                      '60'])
+    g.spin_until(lambda: client.popen.poll() is not None, timeout=40.0,
+                 what='the client receiving 5 messages')
+    assert client.popen.returncode == 0, client.log_path.read_text()[-2000:]
+    assert [e['decoded'] for e in client_lines(client) if e['event'] == 'message'][:1] == [
+        {'data': 'hi'}]
+    g.spin_until(lambda: chatter.get_subscription_count() == 0, timeout=20.0,
+                 what='the viewer unsubscribing after the client left')
+    g.node.destroy_timer(timer)
