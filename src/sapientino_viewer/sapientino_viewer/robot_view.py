@@ -129,9 +129,11 @@ class RobotView:
         self.on_dfa_state(record.result.u_next)
         self.changed.add('success_rate')
 
-    def on_cmd_vel(self, linear_x: float, angular_z: float) -> None:
-        self.action = {'action': action_from_twist(linear_x, angular_z, self.v_last),
-                       'linear_x': linear_x, 'angular_z': angular_z, 'v_last': self.v_last,
+    def on_cmd_vel(self, linear_x: float, angular_z: float, v_last: float | None = None) -> None:
+        """A Twist sent when the last odometry speed was ``v_last`` (default: the latest)."""
+        v_last = self.v_last if v_last is None else v_last
+        self.action = {'action': action_from_twist(linear_x, angular_z, v_last),
+                       'linear_x': linear_x, 'angular_z': angular_z, 'v_last': v_last,
                        'q_values_available': False}
         self.changed.add('action')
 

@@ -53,6 +53,8 @@ REMOVE_AFTER = 3
 ROBOT_INPUTS = {'odom': 'nav_msgs/msg/Odometry', 'dfa/step': 'std_msgs/msg/Float64MultiArray',
                 'dfa/description': 'std_msgs/msg/String', 'dfa/state': 'std_msgs/msg/Int32',
                 'cmd_vel': 'geometry_msgs/msg/Twist'}
+#: Python classes of the derived inputs (looked up once: an import per message costs).
+INPUT_CLASSES = {name: message_type(type_name) for name, type_name in ROBOT_INPUTS.items()}
 JSON_SCHEMAS = {
     'dfa': {'type': 'object', 'properties': {
         'state': {'type': 'integer'}, 'step': {'type': 'integer'}, 'kind': {'type': 'string'},
@@ -110,7 +112,7 @@ class ViewerNode(Node):
         self.declare_parameter('allow_client_publish', False)
         self.declare_parameter('exclude', '')
         self.declare_parameter('discovery_period', 0.5)
-        self.declare_parameter('batch_period', 0.05)
+        self.declare_parameter('batch_period', 0.1)
         self.declare_parameter('trail_length', 2000)
         param = self.get_parameter
         self.selection = TopicSelection([], param('exclude').value, False)
@@ -248,20 +250,37 @@ class ViewerNode(Node):
 
     # --- messages ----------------------------------------------------------------------------
     def take_and_forward(self) -> None:
-        batch = []
+        """Forward what arrived since the last take; feed the derived channels of the robots
+        someone watches. Raw forwarding keeps each topic's order (with its receive time);
+        derived inputs are taken in order of reception across topics."""
+        watched = {topic: robot for robot in self.robots.values() if robot.watched()
+                   for topic in robot.inputs}
+        inputs = []
         for forwarded in self.topics.values():
             if forwarded.subscription is None:
                 continue
-            for data, info in take_pending(forwarded.subscription):
-                batch.append((info.get('received_timestamp') or time.time_ns(), forwarded, data))
-        batch.sort(key=lambda item: item[0])
-        for log_time, forwarded, data in batch:
-            if forwarded.channel.has_sinks():
-                forwarded.channel.log(data, log_time=log_time)
-            for robot in self.robots.values():
-                name = robot.inputs.get(forwarded.name)
-                if name is not None and robot.watched():
-                    self.derive(robot.view, name, data)
+            taken = take_pending(forwarded.subscription)
+            if not taken:
+                continue
+            channel = forwarded.channel
+            sinks = channel.has_sinks()
+            robot = watched.get(forwarded.name)
+            for data, info in taken:
+                log_time = info.get('received_timestamp') or time.time_ns()
+                if sinks:
+                    channel.log(data, log_time=log_time)
+                if robot is not None:
+                    inputs.append((log_time, robot, robot.inputs[forwarded.name], data))
+        inputs.sort(key=lambda item: item[0])
+        last_command = {}
+        for _, robot, name, data in inputs:
+            if name == 'cmd_vel':   # only the latest action is shown: decode that one only
+                last_command[robot.view.namespace] = (robot.view, data, robot.view.v_last)
+            else:
+                self.derive(robot.view, name, data)
+        for view, data, v_last in last_command.values():
+            msg = deserialize_message(data, INPUT_CLASSES['cmd_vel'])
+            view.on_cmd_vel(msg.linear.x, msg.angular.z, v_last)
         now = time.time_ns()
         if now - self.last_derived_ns >= self.derived_period_ns:
             self.last_derived_ns = now
@@ -270,7 +289,7 @@ class ViewerNode(Node):
 
     def derive(self, view: RobotView, name: str, data: bytes) -> None:
         try:
-            msg = deserialize_message(data, message_type(ROBOT_INPUTS[name]))
+            msg = deserialize_message(data, INPUT_CLASSES[name])
             if name == 'odom':
                 p = msg.pose.pose.position
                 view.on_odometry(p.x, p.y, msg.twist.twist.linear.x)
@@ -280,8 +299,6 @@ class ViewerNode(Node):
                 view.on_description(json.loads(msg.data))
             elif name == 'dfa/state':
                 view.on_dfa_state(int(msg.data))
-            elif name == 'cmd_vel':
-                view.on_cmd_vel(msg.linear.x, msg.angular.z)
         except (ValueError, KeyError, TypeError) as exc:
             self.get_logger().warn(f'{view.namespace}/{name}: cannot derive from it: {exc}',
                                    throttle_duration_sec=5.0)
