@@ -12,7 +12,8 @@ The CPU time of every node is sampled from ``/proc``: the viewer's CPU as a shar
 nodes' is what it takes from a CPU-bound graph, a measure much less noisy than steps/s on a
 shared machine.
 
-    bash -c 'source scripts/setup_env.sh && sapi_setup && nice -n 10 python bench/viewer_overhead.py'
+    bash -c 'source scripts/setup_env.sh && sapi_setup && \
+        nice -n 10 python bench/viewer_overhead.py'
 
 Cost = 1 - mean(steps/s of a mode) / mean(steps/s off); targets: idle not measurable, one client
 <= 5 % (issue 19). Prints a markdown table and writes ``<work-dir>/viewer_overhead.json``.
@@ -170,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
              for m in ('idle', 'client')}
     print(f'\nmean steps/s: off {mean["off"]:.1f}, idle {mean["idle"]:.1f} (cost '
           f'{cost["idle"]:.1%}), one client {mean["client"]:.1f} (cost {cost["client"]:.1%}; '
-          f'target <= {TARGET_CLIENT:.0%}: {"met" if cost["client"] <= TARGET_CLIENT else "NOT met"})'
+          f'target <= {TARGET_CLIENT:.0%}: '
+          f'{"met" if cost["client"] <= TARGET_CLIENT else "NOT met"})'
           f'\nviewer CPU / graph CPU: idle {share["idle"]:.1%} (its start-up included), one '
           f'client {share["client"]:.1%}')
     (work / 'viewer_overhead.json').write_text(json.dumps(

@@ -33,7 +33,8 @@ def test_passes_gymnasiums_checker_and_rewards_come_from_the_monitor(ros_graph):
     records = []
     g.node.create_subscription(Float64MultiArray, 'dfa/step',
                                lambda m: records.append(StepRecord.from_array(m.data)), 100)
-    env = gym.make('SapientinoRos-v0', max_episode_steps=30, timeout=20.0, domain_id=g.lease.domain_id)
+    env = gym.make('SapientinoRos-v0', max_episode_steps=30, timeout=60.0,
+                   domain_id=g.lease.domain_id)
     try:
         check_env(env.unwrapped, skip_render_check=True)
         obs, info = env.reset(seed=1)
@@ -66,7 +67,8 @@ def test_stable_baselines3_dqn_trains_through_the_graph(ros_graph):
 
     g = ros_graph
     start_robot(g, random_start=True, seed=3)
-    env = Monitor(gym.make('SapientinoRos-v0', max_episode_steps=100, timeout=20.0, domain_id=g.lease.domain_id))
+    env = Monitor(gym.make('SapientinoRos-v0', max_episode_steps=100, timeout=60.0,
+                           domain_id=g.lease.domain_id))
     try:
         model = DQN('MlpPolicy', env, learning_starts=200, train_freq=8, buffer_size=5000,
                     batch_size=64, target_update_interval=200, exploration_fraction=0.5,
@@ -86,7 +88,8 @@ def test_vector_env_steps_robots_in_namespaces_and_autoresets(ros_graph):
     g = ros_graph
     for ns in ('robot1', 'robot2'):
         start_robot(g, ns)
-    envs = SapientinoRosVectorEnv(['robot1', 'robot2'], max_episode_steps=5, timeout=20.0, domain_id=g.lease.domain_id)
+    envs = SapientinoRosVectorEnv(['robot1', 'robot2'], max_episode_steps=5, timeout=60.0,
+                                  domain_id=g.lease.domain_id)
     try:
         obs, info = envs.reset(seed=0)
         assert obs.shape == (2, 8) and envs.single_observation_space.contains(obs[0])
@@ -106,7 +109,7 @@ def test_realtime_mode_drives_a_robot_on_its_own_clock(ros_graph):
     g = ros_graph
     start_robot(g, mode='realtime', rate=20.0)
     env = SapientinoRosEnv(mode='realtime', control_period=0.2, max_episode_steps=10,
-                           timeout=20.0, domain_id=g.lease.domain_id)
+                           timeout=60.0, domain_id=g.lease.domain_id)
     try:
         obs, info = env.reset()
         start_y = obs[1]

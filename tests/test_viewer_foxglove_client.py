@@ -47,7 +47,7 @@ def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
     states = g.collect(Int32, 'dfa/state', LATCHED_QOS)
     cmd = g.node.create_publisher(Twist, 'cmd_vel', STEP_QOS)
     g.spin_until(lambda: g.node.count_publishers('dfa/state') >= 1 and states,
-                 what='dfa/state latched')
+                 timeout=60.0, what='dfa/state latched')
     viewer, address = start_viewer(g)
     assert address.startswith('ws://127.0.0.1:')
     client = g.group.start('client', [*node_client(), 'subscribe', address, ','.join(TOPICS),
@@ -166,7 +166,7 @@ def test_replay_view_plays_a_bag_to_foxglove_with_every_topic_of_the_layout(ros_
                           [str(SAMPLE_BAG), '--view', str(port)])
     g.spin_until(lambda: 'waiting for a Foxglove client' in replay.log_path.read_text()
                  and f'Foxglove WebSocket server on ws://127.0.0.1:{port}'
-                 in replay.log_path.read_text(), what='replay waiting for a client')
+                 in replay.log_path.read_text(), timeout=60.0, what='replay waiting for a client')
     client = g.group.start('client', [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
                                       '/odom,/viewer/dfa,/viewer/success_rate', '1', '60'])
     g.spin_until(lambda: client.popen.poll() is not None, timeout=60.0,

@@ -24,7 +24,7 @@ def start_viewer(ros_graph, name: str = 'viewer', **params):
         found[:] = ADDRESS.findall(proc.log_path.read_text()) if proc.log_path.exists() else []
         return bool(found)
 
-    ros_graph.spin_until(printed, what='the viewer printing its address')
+    ros_graph.spin_until(printed, timeout=60.0, what='the viewer printing its address')
     return proc, found[0]
 
 

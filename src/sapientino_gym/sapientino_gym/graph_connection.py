@@ -1,7 +1,8 @@
 """The environment's own way into the ROS graph: an rclpy context, one node, one executor.
 
 Its own context, so an environment never disturbs the user's rclpy (or another environment);
-the domain is the process's ``ROS_DOMAIN_ID`` unless ``domain_id`` is given. Waiting (for a message, a service response) spins
+the domain is the process's ``ROS_DOMAIN_ID`` unless ``domain_id`` is given. Waiting (for a
+message, a service response) spins
 this executor only, with a timeout whose error names what did not come.
 """
 

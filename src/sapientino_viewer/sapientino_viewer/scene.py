@@ -1,7 +1,8 @@
 """Foxglove scene messages (3D panel) for the derived channels: the trail and the DFA graph.
 
-No ROS here; plain data in (:mod:`sapientino_viewer.robot_view`, :mod:`sapientino_viewer.dfa_graph`),
-``foxglove.messages.SceneUpdate`` out, in frame ``odom`` so they overlay the map and odometry.
+No ROS here; plain data in (:mod:`sapientino_viewer.robot_view`,
+:mod:`sapientino_viewer.dfa_graph`), ``foxglove.messages.SceneUpdate`` out, in frame ``odom`` so
+they overlay the map and odometry.
 """
 
 from __future__ import annotations
