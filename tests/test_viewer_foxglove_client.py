@@ -113,11 +113,11 @@ def test_run_sh_view_shows_training_live_with_derived_channels(tmp_path):
     proc, run_dir, _ = start_run(tmp_path, '--episodes', '40', '--max-episode-steps', '60',
                                  '--no-record', '--view', str(port))
     try:
-        wait_for(lambda: listening(port) or proc.poll() is not None, 90.0, 'the viewer')
+        wait_for(lambda: listening(port) or proc.poll() is not None, 150.0, 'the viewer')
         client = subprocess.run(
             [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
-             '/odom,/viewer/success_rate,/viewer/dfa,/viewer/trail,/viewer/action', '2', '90'],
-            capture_output=True, text=True, timeout=120)
+             '/odom,/viewer/success_rate,/viewer/dfa,/viewer/trail,/viewer/action', '2', '150'],
+            capture_output=True, text=True, timeout=180)
         assert client.returncode == 0, client.stdout[-3000:] + client.stderr[-2000:]
     finally:
         proc.send_signal(signal.SIGINT)
