@@ -300,6 +300,9 @@ def test_foxglove_layout_shows_the_map_odometry_and_plots():
     assert three_d['followTf'] == 'odom'
     assert {'/map', '/map_markers', '/odom'} <= set(three_d['topics'])
     plotted = {p['value'] for k, v in panels.items() if k.startswith('Plot!') for p in v['paths']}
-    assert plotted >= {'/odom.twist.twist.linear.x', '/dfa/state.data', '/dfa/reward.data'}
+    assert plotted == {'/odom.twist.twist.linear.x', '/dfa/state.data', '/dfa/reward.data',
+                       # the live viewer's derived channel (sapientino_viewer)
+                       '/viewer/success_rate.recent_success_rate',
+                       '/viewer/success_rate.success_rate'}
     text = json.dumps(layout['layout'])
     assert all(panel_id in text for panel_id in panels)        # every panel is placed
