@@ -1,10 +1,20 @@
 """Shared fixtures. ROS discovery is localhost-only for the whole test session."""
 
+import atexit
 import os
+import shutil
+import tempfile
 
 import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+# Translated DFAs go to a cache of this test session (inherited by the processes tests start),
+# not to the user's ~/.cache: a test never depends on what an earlier run left there.
+if 'SAPIENTINO_DFA_CACHE' not in os.environ:
+    _dfa_cache = tempfile.mkdtemp(prefix='sapientino-dfa-cache-')
+    os.environ['SAPIENTINO_DFA_CACHE'] = _dfa_cache
+    atexit.register(shutil.rmtree, _dfa_cache, ignore_errors=True)
 
 
 @pytest.fixture

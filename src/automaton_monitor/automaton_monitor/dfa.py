@@ -23,6 +23,15 @@ From flloat's automaton to :class:`Dfa` (:func:`dfa_from_automaton`):
 5. states are numbered breadth-first from the initial state (initial = 0, labels in the order
    ``''`` then the sorted propositions); unreachable states are dropped. Nothing depends on
    flloat's numbering, which varies between runs.
+
+Two shortcuts around flloat's translation, which grows quickly with the formula (tens of
+seconds for a six-colour list, minutes on a loaded machine):
+
+- a colour list is built directly (:func:`colour_sequence_dfa`): its LDLf expansion is a chain
+  whose canonical DFA is known; it equals flloat's (``tests/test_colour_sequence.py``);
+- every other formula's canonical DFA is kept in the on-disk cache of
+  :mod:`automaton_monitor.dfa_cache` (keyed by the formula text, its grammar and the
+  translator's version), so only the first process that meets a formula pays the translation.
 """
 
 from __future__ import annotations
@@ -30,8 +39,9 @@ from __future__ import annotations
 import functools
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
+from automaton_monitor import dfa_cache
 from automaton_monitor.formula import (
     FormulaError, TaskFormula, classify_task, formula_propositions, parse_formula)
 
@@ -103,6 +113,42 @@ class Dfa:
     def computed_failure(self) -> tuple[int, ...]:
         """The failure states derived from the graph (to check a stored ``failure``)."""
         return tuple(u for u, d in enumerate(self.distance_to_accept()) if d is None)
+
+    def to_dict(self) -> dict:
+        """JSON-ready fields (the DFA cache's entry; :meth:`from_dict` reads it back)."""
+        return {'n_states': self.n_states, 'initial': self.initial,
+                'accepting': list(self.accepting), 'failure': list(self.failure),
+                'propositions': list(self.propositions),
+                'transitions': [dict(row) for row in self.transitions]}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> Dfa:
+        """Rebuild from :meth:`to_dict`; ValueError/TypeError/KeyError on anything else
+        (including stored failure states that disagree with the graph)."""
+        if not isinstance(data, dict):
+            raise TypeError(f'expected an object, got {type(data).__name__}')
+        rows = data['transitions']
+        if not isinstance(rows, list) or not all(isinstance(row, dict) for row in rows):
+            raise TypeError('transitions must be a list of objects')
+        for row in rows:
+            for label, v in row.items():
+                if not isinstance(v, int) or isinstance(v, bool):
+                    raise TypeError(f'transition target {v!r} on {label!r} is not a state')
+        dfa = cls(_int(data['n_states']), _int(data['initial']),
+                  tuple(_int(u) for u in data['accepting']),
+                  tuple(_int(u) for u in data['failure']),
+                  tuple(str(p) for p in data['propositions']),
+                  tuple(dict(row) for row in rows))
+        if dfa.failure != dfa.computed_failure():
+            raise ValueError(f'failure states {dfa.failure} disagree with the graph '
+                             f'{dfa.computed_failure()}')
+        return dfa
+
+
+def _int(value: Any) -> int:
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise TypeError(f'{value!r} is not an integer')
+    return value
 
 
 def distances_to(transitions: Iterable[dict[str, int]],
@@ -192,16 +238,34 @@ def _equivalence_classes(rows: list[dict[str, int]], accepting: set[int], failur
         block = refined
 
 
-@functools.lru_cache(maxsize=64)
-def build_dfa(formula: TaskFormula) -> Dfa:
-    """The canonical DFA of a classified task formula (flloat does the translation).
+def colour_sequence_dfa(colours: Sequence[str]) -> Dfa:
+    """The canonical DFA of the colour list ``colours`` (visit them in this order), directly.
 
-    Cached per formula because flloat's construction grows quickly with nesting depth (about
-    6 s for the 4-colour LTLf ``F(blue & X F(red & X F(yellow & X F green)))``, 0.5 s for the
-    4-colour LDLf/shorthand form on this machine).
+    The list expands to the seed's LDLf form (``<!blue*; blue; !red*; red>end``,
+    :func:`automaton_monitor.formula.colour_sequence_formula`). Over our alphabet (a step reads
+    ``''`` or one proposition) it is a chain: in state ``i`` (``colours[:i]`` done) a step
+    reading ``colours[i]`` moves to ``i + 1``; every other label -- no event, a colour of the
+    list out of turn -- stays in ``i`` (``!colour*`` lets it pass: a wrong colour is never a
+    failure). State ``len(colours)`` accepts (``end``: the trace stops there, as the episode
+    does). A repeated colour (``blue,blue``) takes two visits: leave it, enter it again.
+    ``len(colours) + 1`` states, no failure state; equal to flloat's canonical DFA of the
+    expansion (``tests/test_colour_sequence.py`` compares the languages).
+    """
+    if not colours:
+        raise FormulaError('the colour list is empty: name at least one colour')
+    propositions = tuple(sorted(set(colours)))
+    labels = (NO_EVENT,) + propositions
+    n = len(colours)
+    rows = [{label: (i + 1 if label == colours[i] else i) for label in labels}
+            for i in range(n)]
+    rows.append({label: n for label in labels})  # accepting (made absorbing anyway)
+    return canonical_dfa(rows, 0, {n}, set(), propositions)
 
-    Raises :class:`FormulaError` for a parse error, and for a formula whose task is decided
-    before the first step (the initial state accepts or can never accept).
+
+def translate_with_flloat(formula: TaskFormula) -> Dfa:
+    """flloat's translation of ``formula.text``, made canonical (no cache, no shortcut).
+
+    Raises :class:`FormulaError` for a parse or translation error.
     """
     parsed = parse_formula(formula)
     propositions = formula_propositions(parsed)
@@ -210,14 +274,39 @@ def build_dfa(formula: TaskFormula) -> Dfa:
     except Exception as error:  # flloat raises plain exceptions from its translation
         raise FormulaError(f'flloat cannot translate {formula.text!r}: {error}',
                            formula.text) from error
-    dfa = dfa_from_automaton(automaton, propositions)
+    return dfa_from_automaton(automaton, propositions)
+
+
+@functools.lru_cache(maxsize=64)
+def build_dfa(formula: TaskFormula) -> Dfa:
+    """The canonical DFA of a classified task formula.
+
+    A colour list is built directly (:func:`colour_sequence_dfa`); a formula is read from the
+    on-disk cache (:mod:`automaton_monitor.dfa_cache`) or translated by flloat and stored there.
+    Also cached in the process, per formula.
+
+    Raises :class:`FormulaError` for a parse error, and for a formula whose task is decided
+    before the first step (the initial state accepts or can never accept).
+    """
+    if formula.kind == 'colours':
+        return colour_sequence_dfa(formula.colours)
+    key = dfa_cache.cache_key(formula.text, formula.parser_kind)
+    dfa = dfa_cache.load(key, Dfa.from_dict)
+    if dfa is None:
+        dfa = translate_with_flloat(formula)
+        _check_decided(formula, dfa)
+        dfa_cache.store(key, dfa.to_dict())
+    _check_decided(formula, dfa)
+    return dfa
+
+
+def _check_decided(formula: TaskFormula, dfa: Dfa) -> None:
     if dfa.initial in dfa.accepting:
         raise FormulaError(f'{formula.text!r} is satisfied by the empty trace: the task would be '
                            'done before the first step', formula.text)
     if dfa.initial in dfa.failure:
         raise FormulaError(f'{formula.text!r} is unsatisfiable: no trace reaches acceptance',
                            formula.text)
-    return dfa
 
 
 def dfa_from_task_string(task: str) -> tuple[Dfa, TaskFormula]:

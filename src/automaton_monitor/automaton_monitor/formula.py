@@ -53,12 +53,14 @@ class TaskFormula:
     """A classified task string.
 
     ``text`` is the formula handed to flloat (the LDLf expansion for the shorthand), ``kind`` one
-    of :data:`FORMULA_KINDS`, ``source`` the task string as the user wrote it.
+    of :data:`FORMULA_KINDS`, ``source`` the task string as the user wrote it, ``colours`` the
+    shorthand's colour names in order (empty for a formula).
     """
 
     text: str
     kind: str
     source: str
+    colours: tuple[str, ...] = ()
 
     @property
     def parser_kind(self) -> str:
@@ -97,7 +99,7 @@ def classify_task(task: str) -> TaskFormula:
         return TaskFormula(text, 'ldlf', task)
     names = [name.strip() for name in text.split(',')]
     if all(PROPOSITION_PATTERN.fullmatch(name) for name in names):
-        return TaskFormula(colour_sequence_formula(names), 'colours', task)
+        return TaskFormula(colour_sequence_formula(names), 'colours', task, tuple(names))
     return TaskFormula(text, 'ltlf', task)
 
 
