@@ -134,3 +134,74 @@ def test_clearance_forbids_the_path_that_passes_the_wall_too_closely():
     assert verify_plan(grid, task, start, wide.actions)
     with pytest.raises(ValueError, match='clearance'):
         plan(grid, task, start, clearance=-0.1)
+
+
+# -- tasks whose DFA has a failure state -------------------------------------------------------
+
+def events_along(grid, start, actions):
+    """The colour events of a plan, re-simulated with the scalar dynamics."""
+    from sapientino_sim.dynamics import start_event, step
+
+    state, events = start, [start_event(grid, start)]
+    for action in actions:
+        state, event = step(grid, Dynamics(), state, action)
+        events.append(event)
+    return [e for e in events if e]
+
+
+# Yellow stands between blue and green on rows 0-1; row 2 goes round it.
+AROUND_YELLOW = ('|b   y   g|\n'
+                 '|    y    |\n'
+                 '|         |\n')
+NEVER_YELLOW = 'G(!yellow) & F(blue & X F green)'
+
+
+def test_never_a_colour_takes_the_way_round():
+    grid = parse_map(AROUND_YELLOW, source='around', initial_cell=(0, 1))
+    start = RobotState(0.0, 1.0, 90.0, 0.0)
+    task = Task.from_task_string(NEVER_YELLOW)
+    assert task.dfa.failure  # entering yellow ends the episode
+    careless = plan(grid, Task.from_task_string('blue,green'), start, resolution=0.1)
+    careful = plan(grid, task, start, resolution=0.1)
+    assert 'yellow' in events_along(grid, start, careless.actions)  # straight along row 0
+    assert careful.steps is not None and careful.steps > careless.steps
+    assert verify_plan(grid, task, start, careful.actions)
+    events = events_along(grid, start, careful.actions)
+    assert 'yellow' not in events and events[-1] == 'green' and 'blue' in events
+    assert careful.lower_bound <= careful.steps
+
+
+def test_a_forbidden_wall_of_colour_makes_the_task_unsolvable():
+    grid = parse_map(AROUND_YELLOW.replace('|         |', '|    y    |'), source='closed',
+                     initial_cell=(0, 1))
+    start = RobotState(0.0, 1.0, 90.0, 0.0)
+    assert plan(grid, Task.from_task_string('blue,green'), start, resolution=0.1).steps
+    assert plan(grid, Task.from_task_string(NEVER_YELLOW), start, resolution=0.1,
+                max_steps=200).steps is None
+
+
+def test_avoid_a_colour_until_another():
+    # Red lies on the straight way to blue; before blue it is forbidden, after blue it is fine.
+    grid = parse_map('|  r  b|\n'
+                     '|      |\n', source='until', initial_cell=(0, 0))
+    start = RobotState(0.0, 0.0, 0.0, 0.0)
+    task = Task.from_task_string('(!red U blue) & F red')
+    assert task.dfa.failure
+    result = plan(grid, task, start, resolution=0.1)
+    assert result.steps is not None and verify_plan(grid, task, start, result.actions)
+    events = events_along(grid, start, result.actions)
+    assert events.index('blue') < events.index('red') and events[-1] == 'red'
+    # The plain sequence may cross red on the way (red first is harmless there): never longer.
+    assert plan(grid, Task.from_task_string('blue,red'), start, resolution=0.1).steps \
+        <= result.steps
+
+
+def test_either_order_is_the_shorter_of_the_two_sequences():
+    grid = parse_map('|g     b|\n'
+                     '|       |\n'
+                     '|       |\n', source='either', initial_cell=(5, 2))
+    start = RobotState(5.0, 2.0, 90.0, 0.0)
+    either = plan(grid, Task.from_task_string('F blue & F green'), start, resolution=0.1)
+    one = plan(grid, Task.from_task_string('blue,green'), start, resolution=0.1)
+    other = plan(grid, Task.from_task_string('green,blue'), start, resolution=0.1)
+    assert either.steps == min(one.steps, other.steps) < max(one.steps, other.steps)

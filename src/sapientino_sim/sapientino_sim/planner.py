@@ -1,7 +1,11 @@
 """Reference optimum: breadth-first search over the robot dynamics times the task DFA.
 
 No ROS here. The yardstick for path quality in the benchmark (issue 7): the fewest steps from a
-start state to the step that reaches the DFA's accepting state.
+start state to the step that reaches the DFA's accepting state without ever entering a failure
+state. Any task DFA: colour sequences, either order (``F blue & F green``), a colour avoided
+until another (``!red U blue``) or throughout (``G(!yellow) & F blue``); a task whose goal cannot
+be reached without a failure state gets ``steps = None`` (proved unsolvable within
+``max_steps``, which the map generator relies on).
 
 Search. Every action costs one step, so breadth-first search over the product state
 ``(x, y, theta, v, dfa_state)`` finds the fewest steps. The successors are computed with
