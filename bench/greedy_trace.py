@@ -136,7 +136,7 @@ def report_failures(checkpoint, task, grid, dyn, x, y, theta, max_steps: int = 5
     def record(step, sim, u, action, active):
         history[step] = np.stack([sim.x, sim.y, sim.v, u, action, greedy_q['now']], axis=1)
 
-    success, steps = rollouts(policy, grid, task, x, y, theta, dyn, max_steps, record)
+    success, steps, _ = rollouts(policy, grid, task, x, y, theta, dyn, max_steps, record)
     failed = np.flatnonzero(~success)
     dithering, states = 0, set()
     for i in failed:

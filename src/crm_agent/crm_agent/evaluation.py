@@ -7,6 +7,8 @@ evaluation seed so every evaluation of every run uses the same starts -- plus th
 start (initial cell, heading 90). All episodes run at once on a :class:`VectorSim`.
 
 "Solved" means a greedy success rate of at least 95 % over those ``n_random + 1`` episodes.
+With a task that has failure states (a colour to avoid) it also counts the episodes that ended
+in one: the goal for such a task is that no evaluation start ever does.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ class EvalResult:
     fixed_start_success: bool
     fixed_start_length: int
     episodes: int
+    failures: int = 0             # episodes that ended in a failure state of the task's DFA
+    failure_rate: float = 0.0     # failures / episodes
 
     @property
     def solved(self) -> bool:
@@ -64,6 +68,7 @@ class Rollouts(NamedTuple):
 
     success: np.ndarray  # bool [n]
     length: np.ndarray   # int64 [n]: steps taken; a failed episode counts its full length
+    failure: np.ndarray  # bool [n]: the episode ended in a failure state (not the time limit)
 
 
 StepHook = Callable[[int, object, np.ndarray, np.ndarray, np.ndarray], None]
@@ -103,7 +108,7 @@ def rollouts(policy: Policy, grid, task, x: np.ndarray, y: np.ndarray, theta: np
         success[active] = task.success[u[active], symbol[active]]
         done[active] = task.terminal[u[active], symbol[active]]
         u = np.where(active, task.next_state[u, symbol], u)
-    return Rollouts(success.astype(bool), length)
+    return Rollouts(success.astype(bool), length, done & ~success)
 
 
 def evaluate(policy: Policy, grid, task, dyn=None, n_random: int = 100,
@@ -117,9 +122,10 @@ def evaluate(policy: Policy, grid, task, dyn=None, n_random: int = 100,
     dyn = dyn or Dynamics()
     x, y, theta = evaluation_starts(grid, dyn, n_random, eval_seed)
     n = x.shape[0]
-    ok, length = rollouts(policy, grid, task, x, y, theta, dyn, max_steps)
+    ok, length, failed = rollouts(policy, grid, task, x, y, theta, dyn, max_steps)
     return EvalResult(
         success_rate=float(ok.mean()), random_success_rate=float(ok[1:].mean()) if n > 1 else
         float(ok[0]), mean_length=float(length.mean()),
         mean_success_length=float(length[ok].mean()) if ok.any() else float('nan'),
-        fixed_start_success=bool(ok[0]), fixed_start_length=int(length[0]), episodes=n)
+        fixed_start_success=bool(ok[0]), fixed_start_length=int(length[0]), episodes=n,
+        failures=int(failed.sum()), failure_rate=float(failed.mean()))

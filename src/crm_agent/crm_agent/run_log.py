@@ -17,7 +17,8 @@ EPISODE_FIELDS = ('episode', 'robot', 'env_steps', 'updates', 'length', 'return'
                   'epsilon', 'greedy', 'wall_s')
 EVALUATION_FIELDS = ('episode', 'env_steps', 'updates', 'success_rate', 'random_success_rate',
                      'mean_length', 'mean_success_length', 'fixed_start_success',
-                     'fixed_start_length', 'episodes', 'solved', 'wall_s')
+                     'fixed_start_length', 'episodes', 'solved', 'failures', 'failure_rate',
+                     'wall_s')
 
 
 class RunLog:
@@ -68,6 +69,8 @@ class RunLog:
         step = int(row['env_steps'])
         self.scalar('eval/success_rate', float(row['success_rate']), step)
         self.scalar('eval/mean_length', float(row['mean_length']), step)
+        if 'failure_rate' in row:
+            self.scalar('eval/failure_rate', float(row['failure_rate']), step)
 
     def write_summary(self, summary: dict) -> Path | None:
         if self.run_dir is None:
