@@ -13,6 +13,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>automaton_monitor</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-gymnasium</exec_depend>
   <test_depend>python3-pytest</test_depend>

@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'sim_node = sapientino_sim.sim_node:main',
+            'generate_map = sapientino_sim.map_generator:main',
         ],
     },
 )
