@@ -1,8 +1,18 @@
-"""The benchmark of issue 7: ours with CRM, ours without CRM and SB3 DQN, per seed map.
+"""The benchmark of issues 7 and 21: ours with CRM, ours without CRM and SB3 DQN, per map.
 
     bash -c 'source scripts/setup_env.sh && sapi_setup && python bench/bench.py --quick'
     bash -c 'source scripts/setup_env.sh && sapi_setup && \
         python bench/bench.py --maps map1_easy,map2_easy --seeds 3 --out bench_out'
+    bash -c 'source scripts/setup_env.sh && sapi_setup && \
+        python bench/bench.py --suite generated --seeds 1 --configs crm --out bench_out_gen'
+
+Two suites (``--suite``): ``seed`` (default), the six seed maps with their seed tasks (issue 7:
+solved within 100 episodes for 1-2 colours, 200 for 3-4, fixed-start length <= 1.25 x the
+planner's optimum); ``generated``, the maps of ``bench/generated_suite`` (``suite.json``: map
+file and task per map, made by :mod:`sapientino_sim.map_generator` from fixed seeds), with
+colour sequences and tasks that have failure states (issue 21: solved within 300 episodes up to
+12 x 10 with up to 4 colours, 600 otherwise, length <= 1.3 x, no failure state entered by the
+greedy policy; its planner runs at 0.1 cells by default, the 16 x 12 maps need it).
 
 For every map and configuration it trains ``--seeds`` runs (seeds 0, 1, ...), evaluating the
 greedy policy every ``--eval-every`` training episodes on :mod:`crm_agent.evaluation`'s protocol
@@ -59,6 +69,10 @@ class Job:
     """DQNConfig overrides of our runs as (field, value) pairs (``--dqn``; SB3 ignores them)"""
     random_start_speed: float = 0.0
     """share of our training episodes that start moving (``--random-start-speed``)"""
+    map_file: str = ''
+    """map file of a generated-suite map (empty: ``map`` is a seed map name)"""
+    task: str = ''
+    """task string (empty: the seed map's seed task)"""
 
     @property
     def name(self) -> str:
@@ -76,6 +90,38 @@ def target_episodes(map_name: str) -> int:
     return 100 if len(SEED_TASKS[map_name]) <= 2 else 200
 
 
+@dataclass(frozen=True)
+class SuiteMap:
+    """One map of a suite: name, what the trainer loads, task, episode target."""
+
+    name: str
+    map: str
+    task: str
+    target: int
+
+
+SUITES = ('seed', 'generated')
+GENERATED_SUITE_DIR = BENCH_DIR / 'generated_suite'
+
+
+def generated_target(cols: int, rows: int, colours: int) -> int:
+    """Issue 21's episode target: 300 up to 12 x 10 with up to 4 colours, else 600."""
+    return 300 if cols <= 12 and rows <= 10 and colours <= 4 else 600
+
+
+def suite_maps(suite: str, suite_dir: Path = GENERATED_SUITE_DIR) -> list[SuiteMap]:
+    """The maps of a suite, in order."""
+    from sapientino_sim.maps import SEED_TASKS
+
+    if suite == 'seed':
+        return [SuiteMap(name, name, ','.join(colours), target_episodes(name))
+                for name, colours in SEED_TASKS.items()]
+    entries = json.loads((suite_dir / 'suite.json').read_text())['maps']
+    return [SuiteMap(e['name'], str((suite_dir / e['map']).resolve()), e['task'],
+                     generated_target(e['size'][0], e['size'][1], e['colours']))
+            for e in entries]
+
+
 def run_job(job: Job) -> dict:
     """Train one run and write its JSON (called in a worker process or in-process)."""
     import torch
@@ -84,16 +130,17 @@ def run_job(job: Job) -> dict:
     from crm_agent.headless_trainer import TrainerOptions, seed_task_string, train
 
     torch.set_num_threads(1)
-    task_string = seed_task_string(job.map)
+    task_string = job.task or seed_task_string(job.map)
+    map_arg = job.map_file or job.map
     start = time.monotonic()
     if job.config == 'sb3':
         from sb3_baseline import train_sb3
 
-        result = train_sb3(job.map, task_string, job.seed, job.episodes, job.eval_every,
+        result = train_sb3(map_arg, task_string, job.seed, job.episodes, job.eval_every,
                            job.eval_starts, job.max_episode_steps)
     else:
         options = TrainerOptions(
-            map=job.map, episodes=job.episodes, seed=job.seed, crm=job.config == 'crm',
+            map=map_arg, task=task_string, episodes=job.episodes, seed=job.seed, crm=job.config == 'crm',
             max_episode_steps=job.max_episode_steps, eval_every=job.eval_every,
             eval_starts=job.eval_starts, run_dir=str(Path(job.out) / 'runs' / job.name),
             random_start_speed=job.random_start_speed, tensorboard=False, quiet=True)
@@ -118,36 +165,43 @@ def _json_default(value):
     return str(value)
 
 
-def planner_optima(maps: list[str], out: Path, resolution: float) -> dict[str, dict]:
+def planner_optima(maps: list[SuiteMap], out: Path, resolution: float) -> dict[str, dict]:
     """Reference optimum from the fixed start per map (cached in ``out/planner.json``)."""
     from automaton_monitor.task import Task
-    from sapientino_sim.maps import SEED_TASKS, load_map
+    from sapientino_sim.maps import load_map
     from sapientino_sim.planner import plan
 
     path = out / 'planner.json'
     cache = json.loads(path.read_text()) if path.is_file() else {}
-    for name in maps:
+    for entry in maps:
+        name = entry.name
         key = f'{name}@{resolution}'
-        if key in cache:
+        if key in cache and cache[key].get('task', entry.task) == entry.task:
             continue
         start = time.monotonic()
-        result = plan(load_map(name), Task.from_task_string(','.join(SEED_TASKS[name])),
+        result = plan(load_map(entry.map), Task.from_task_string(entry.task),
                       resolution=resolution)
-        cache[key] = {'map': name, 'steps': result.steps, 'lower_bound': result.lower_bound,
+        cache[key] = {'map': name, 'task': entry.task, 'steps': result.steps,
+                      'lower_bound': result.lower_bound,
                       'exact': result.exact, 'resolution': resolution,
                       'actions': [int(a) for a in result.actions],
                       'wall_s': round(time.monotonic() - start, 2)}
     out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(cache, indent=1))
-    return {name: cache[f'{name}@{resolution}'] for name in maps}
+    return {m.name: cache[f'{m.name}@{resolution}'] for m in maps}
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='bench', description=__doc__.split('\n\n')[0])
     parser.add_argument('--quick', action='store_true',
                         help='smoke mode: first map of --maps, 1 seed, tiny budgets, 5 evaluation starts')
-    parser.add_argument('--maps', default='map1_easy,map2_easy,map2_hard,map3_easy,map3_hard,'
-                        'map4_easy', help='comma-separated seed maps')
+    parser.add_argument('--suite', choices=SUITES, default='seed',
+                        help='seed: the six seed maps; generated: bench/generated_suite '
+                             '(default: %(default)s)')
+    parser.add_argument('--suite-dir', default=str(GENERATED_SUITE_DIR),
+                        help='folder of the generated suite (suite.json and map files)')
+    parser.add_argument('--maps', default='',
+                        help='comma-separated subset of the suite\'s maps (default: all)')
     parser.add_argument('--configs', default=','.join(CONFIGS),
                         help=f'comma-separated subset of {",".join(CONFIGS)}')
     parser.add_argument('--seeds', type=int, default=3, help='runs per configuration')
@@ -158,8 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--eval-every', type=int, default=10)
     parser.add_argument('--eval-starts', type=int, default=100)
     parser.add_argument('--max-episode-steps', type=int, default=500)
-    parser.add_argument('--planner-resolution', type=float, default=0.05,
-                        help='position resolution of the planner key, cells')
+    parser.add_argument('--planner-resolution', type=float, default=None,
+                        help='position resolution of the planner key, cells (default: 0.05 '
+                             'for the seed suite, 0.1 for the generated one)')
     parser.add_argument('--workers', type=int, default=1,
                         help='parallel training processes (1 torch thread each)')
     parser.add_argument('--out', default='bench_out', help='output folder')
@@ -212,14 +267,18 @@ def kept_run_matches(job: Job) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from sapientino_sim.maps import SEED_TASKS
-
-    maps = [m.strip() for m in args.maps.split(',') if m.strip()]
+    try:
+        suite = {m.name: m for m in suite_maps(args.suite, Path(args.suite_dir))}
+    except (OSError, ValueError, KeyError) as err:
+        print(f'bench: --suite {args.suite}: cannot read {args.suite_dir}/suite.json: {err}',
+              file=sys.stderr)
+        return 2
+    maps = [m.strip() for m in args.maps.split(',') if m.strip()] or list(suite)
     configs = [c.strip() for c in args.configs.split(',') if c.strip()]
     for name in maps:
-        if name not in SEED_TASKS:
-            print(f'bench: --maps: {name!r} is not a seed map ({", ".join(SEED_TASKS)})',
-                  file=sys.stderr)
+        if name not in suite:
+            print(f'bench: --maps: {name!r} is not a map of the {args.suite} suite '
+                  f'({", ".join(suite)})', file=sys.stderr)
             return 2
     for config in configs:
         if config not in CONFIGS:
@@ -249,16 +308,19 @@ def main(argv: list[str] | None = None) -> int:
         eval_every, eval_starts, max_steps, resolution = 5, 5, 100, 0.1
     else:
         seeds = args.seeds
-        episodes = {m: round(args.episodes_factor * target_episodes(m)) for m in maps}
-        sb3_episodes = {m: round(args.sb3_factor * target_episodes(m)) for m in maps}
+        episodes = {m: round(args.episodes_factor * suite[m].target) for m in maps}
+        sb3_episodes = {m: round(args.sb3_factor * suite[m].target) for m in maps}
         eval_every, eval_starts = args.eval_every, args.eval_starts
-        max_steps, resolution = args.max_episode_steps, args.planner_resolution
+        max_steps = args.max_episode_steps
+        resolution = args.planner_resolution or (0.05 if args.suite == 'seed' else 0.1)
     out = Path(args.out)
     (out / 'runs').mkdir(parents=True, exist_ok=True)
 
-    optima = planner_optima(maps, out, resolution)
+    optima = planner_optima([suite[m] for m in maps], out, resolution)
+    generated = args.suite == 'generated'
     jobs = [Job(m, c, s, sb3_episodes[m] if c == 'sb3' else episodes[m], eval_every,
-                eval_starts, max_steps, str(out), dqn, share)
+                eval_starts, max_steps, str(out), dqn, share,
+                suite[m].map if generated else '', suite[m].task if generated else '')
             for c in configs for m in maps for s in range(seeds)]  # ours first: SB3 is slowest
     if not args.report_only:
         if args.resume:
@@ -279,8 +341,11 @@ def main(argv: list[str] | None = None) -> int:
                 for record in pool.map(run_job, todo):
                     _announce(record)
     records = [json.loads(j.path.read_text()) for j in jobs if j.path.is_file()]
-    markdown = report.results_markdown(records, optima, maps, configs, CONFIG_LABELS,
-                                       {m: target_episodes(m) for m in maps}, argv_line(argv))
+    markdown = report.results_markdown(
+        records, optima, maps, configs, CONFIG_LABELS, {m: suite[m].target for m in maps},
+        argv_line(argv), tasks={m: suite[m].task for m in maps},
+        length_limit=1.3 if generated else 1.25,
+        issue='Issue 21 targets' if generated else 'Issue 7 targets')
     (out / 'results.md').write_text(markdown)
     for name in maps:
         report.plot_curves([r for r in records if r['map'] == name], name, optima[name],

@@ -27,6 +27,11 @@ def run_summary(record: dict) -> dict:
         else None
     last = evals[-1] if evals else None
     return {
+        # share of greedy evaluation episodes that ended in a failure state (records made
+        # before failures were counted have none: 0)
+        'final_failure_rate': last.get('failure_rate', 0.0) if last else 0.0,
+        'best_failure_rate': best.get('failure_rate', 0.0) if best else 0.0,
+        'max_failure_rate': max((row.get('failure_rate', 0.0) for row in evals), default=0.0),
         'solved_episode': evals[solved_at]['episode'] if solved_at is not None else None,
         'solved_env_steps': evals[solved_at]['env_steps'] if solved_at is not None else None,
         'first_solved_episode': first['episode'] if first else None,
@@ -78,8 +83,14 @@ def _censored(summaries: list[dict], key: str, budget_key: str) -> tuple[str, fl
 
 def results_markdown(records: list[dict], optima: dict[str, dict], maps: list[str],
                      configs: list[str], labels: dict[str, str], targets: dict[str, int],
-                     command: str) -> str:
-    """BENCHMARKS.md-ready tables: per-configuration results and the issue-7 targets."""
+                     command: str, tasks: dict[str, str] | None = None,
+                     length_limit: float = 1.25, issue: str = 'Issue 7 targets') -> str:
+    """BENCHMARKS.md-ready tables: per-configuration results and the targets (``tasks``:
+    task string per map, default the seed tasks; ``length_limit``: fixed-start length target
+    as a multiple of the planner's optimum)."""
+    if tasks is None:
+        from sapientino_sim.maps import SEED_TASKS
+        tasks = {name: ','.join(SEED_TASKS[name]) for name in maps}
     by_key: dict[tuple[str, str], list[dict]] = {}
     for record in records:
         by_key.setdefault((record['map'], record['config']), []).append(record)
@@ -90,8 +101,9 @@ def results_markdown(records: list[dict], optima: dict[str, dict], maps: list[st
              '',
              '| map | configuration | seeds | episodes to solved | env steps to solved | '
              'first >= 95 % (episode) | best success | final success | fixed-start length '
-             '(final) | / optimum | wall s to first >= 95 % | wall s / run |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|']
+             '(final) | / optimum | greedy failures % (final; max) | wall s to first >= 95 % | '
+             'wall s / run |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     summaries: dict[tuple[str, str], list[dict]] = {}
     for name in maps:
         optimum = optima[name]['steps']
@@ -120,38 +132,42 @@ def results_markdown(records: list[dict], optima: dict[str, dict], maps: list[st
                 f'{_spread(firsts) if firsts else "-"} ({len(firsts)}/{len(ss)}) | '
                 f'{_spread([100 * s["best_success"] for s in ss])} % | '
                 f'{_spread([100 * s["final_success"] for s in ss])} % | {length_cell} | '
-                f'{_spread(ratio, 2)} | {_spread(first_walls, 1)} | '
-                f'{_spread([s["wall_s"] for s in ss])} |')
+                f'{_spread(ratio, 2)} | '
+                f'{_spread([100 * s["final_failure_rate"] for s in ss])}; '
+                f'{_spread([100 * s["max_failure_rate"] for s in ss])} | '
+                f'{_spread(first_walls, 1)} | {_spread([s["wall_s"] for s in ss])} |')
     lines += ['', '### Reference optimum (planner)', '',
-              '| map | colours | fewest steps from the fixed start (upper bound) | '
+              '| map | task | fewest steps from the fixed start (upper bound) | '
               'kinematic lower bound | exact | resolution (cells) |', '|---|---|---|---|---|---|']
-    from sapientino_sim.maps import SEED_TASKS
     for name in maps:
         o = optima[name]
-        lines.append(f'| {name} | {", ".join(SEED_TASKS[name])} | {o["steps"]} | '
+        lines.append(f'| {name} | `{tasks[name]}` | {o["steps"]} | '
                      f'{o["lower_bound"]} | {"yes" if o["exact"] else "no"} | '
                      f'{o["resolution"]} |')
-    lines += ['', '### Issue 7 targets', '',
+    lines += ['', f'### {issue}', '',
               'Two readings of "solved", as issue 7 allows: **strict** = >= 95 % at an '
               'evaluation and at every later one of the run; **best checkpoint** = an '
               'evaluation >= 95 % (the trainer keeps the best evaluation\'s checkpoint as '
               '`best.pt`). Ratios: means over seeds, unsolved runs counted at their budget.',
               '',
               '| map | solved within target episodes (ours + CRM): strict | best checkpoint | '
-              'fixed-start length <= 1.25 x optimum: final | best checkpoint | '
+              f'fixed-start length <= {length_limit} x optimum: final | best checkpoint | '
               'CRM env steps <= 1/2 no-CRM: strict | best checkpoint | '
-              'ours episodes <= 1/3 SB3: strict | best checkpoint |',
-              '|---|---|---|---|---|---|---|---|---|']
+              'ours episodes <= 1/3 SB3: strict | best checkpoint | '
+              'no failure state entered (greedy, ours + CRM): final | best checkpoint |',
+              '|---|---|---|---|---|---|---|---|---|---|---|']
     for name in maps:
         lines.append(
             f'| {name} | {_target_solved(summaries, name, targets[name])} | '
             f'{_target_solved(summaries, name, targets[name], "first_solved_episode")} | '
-            f'{_target_length(summaries, name, optima[name]["steps"])} | '
-            f'{_target_length(summaries, name, optima[name]["steps"], "best_fixed_length")} | '
+            f'{_target_length(summaries, name, optima[name]["steps"], limit=length_limit)} | '
+            f'{_target_length(summaries, name, optima[name]["steps"], "best_fixed_length", length_limit)} | '  # noqa: E501
             f'{_target_ratio(summaries, name, "crm", "nocrm", "solved_env_steps", "budget_env_steps", 0.5)} | '  # noqa: E501
             f'{_target_ratio(summaries, name, "crm", "nocrm", "first_solved_env_steps", "budget_env_steps", 0.5)} | '  # noqa: E501
             f'{_target_ratio(summaries, name, "crm", "sb3", "solved_episode", "budget_episodes", 1 / 3)} | '  # noqa: E501
-            f'{_target_ratio(summaries, name, "crm", "sb3", "first_solved_episode", "budget_episodes", 1 / 3)} |')  # noqa: E501
+            f'{_target_ratio(summaries, name, "crm", "sb3", "first_solved_episode", "budget_episodes", 1 / 3)} | '  # noqa: E501
+            f'{_target_no_failure(summaries, name)} | '
+            f'{_target_no_failure(summaries, name, "best_failure_rate")} |')
     lines.append('')
     return '\n'.join(lines)
 
@@ -166,7 +182,7 @@ def _target_solved(summaries: dict, name: str, target: int, key: str = 'solved_e
 
 
 def _target_length(summaries: dict, name: str, optimum: int | None,
-                   key: str = 'final_fixed_length') -> str:
+                   key: str = 'final_fixed_length', limit: float = 1.25) -> str:
     ss = summaries.get((name, 'crm'))
     if not ss or not optimum:
         return 'not run'
@@ -174,7 +190,17 @@ def _target_length(summaries: dict, name: str, optimum: int | None,
     if any(x is None for x in lengths):
         return f'NOT met ({sum(x is None for x in lengths)}/{len(ss)} fail from the fixed start)'
     ratio = statistics.fmean(lengths) / optimum
-    return f'{"met" if ratio <= 1.25 else "NOT met"} ({ratio:.2f} x {optimum})'
+    return f'{"met" if ratio <= limit else "NOT met"} ({ratio:.2f} x {optimum})'
+
+
+def _target_no_failure(summaries: dict, name: str, key: str = 'final_failure_rate') -> str:
+    ss = summaries.get((name, 'crm'))
+    if not ss:
+        return 'not run'
+    clean = [s[key] == 0.0 for s in ss]
+    worst = max(s[key] for s in ss)
+    return (f'{"met" if all(clean) else "NOT met"} ({sum(clean)}/{len(ss)} seeds; worst '
+            f'{100 * worst:.0f} %)')
 
 
 def _target_ratio(summaries: dict, name: str, ours: str, other: str, key: str,

@@ -43,7 +43,7 @@ def test_bench_rejects_an_unknown_map(tmp_path):
                            '--out', str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
-    assert "'nope' is not a seed map" in proc.stderr
+    assert "'nope' is not a map of the seed suite" in proc.stderr
 
 
 def test_run_summary_reports_the_wall_time_of_the_first_solved_evaluation():
@@ -254,3 +254,27 @@ def test_lookahead_probe_at_horizon_0_is_the_plain_greedy_evaluation(tmp_path, c
     assert lookahead_probe.main([result.last_checkpoint, '--map', 'map1_easy', '--horizon', '2',
                                  '--margin', 'inf', '--true-map']) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[0])['model'] == 'true map'
+
+
+def test_bench_runs_the_generated_suite(tmp_path):
+    """--suite generated: a generated map (file + task with a failure state) trains, the
+    planner's optimum is of its task, and the tables report greedy failure entries."""
+    out = tmp_path / 'bench'
+    env = {**os.environ, 'OMP_NUM_THREADS': '1'}
+    proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'bench.py'), '--quick',
+                           '--suite', 'generated', '--maps', 'gen03_9x5_never3',
+                           '--configs', 'crm', '--out', str(out)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    results = (out / 'results.md').read_text()
+    for needle in ('| gen03_9x5_never3 | ours + CRM |', '### Issue 21 targets',
+                   '`G(!yellow) & F(blue & X F red)`', 'no failure state entered',
+                   '<= 1.3 x optimum'):
+        assert needle in results, needle
+    record = json.loads((out / 'runs' / 'gen03_9x5_never3_crm_s0.json').read_text())
+    assert record['task'] == 'G(!yellow) & F(blue & X F red)'
+    assert 'failure_rate' in record['evaluations'][-1]
+    suite = json.loads((ROOT / 'bench' / 'generated_suite' / 'suite.json').read_text())
+    entry = next(e for e in suite['maps'] if e['name'] == 'gen03_9x5_never3')
+    planner = json.loads((out / 'planner.json').read_text())
+    assert planner['gen03_9x5_never3@0.1']['steps'] == entry['planner_steps']
