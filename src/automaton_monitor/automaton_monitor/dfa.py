@@ -29,7 +29,9 @@ seconds for a six-colour list, minutes on a loaded machine):
 
 - a colour list is built directly (:func:`colour_sequence_dfa`): its LDLf expansion is a chain
   whose canonical DFA is known; it equals flloat's (``tests/test_colour_sequence.py``);
-- every other formula's canonical DFA is kept in the on-disk cache of
+- every other formula is translated by flloat's construction over our alphabet only
+  (:func:`translate_with_flloat`, 3-10 x faster than flloat's ``to_automaton``), and its
+  canonical DFA is kept in the on-disk cache of
   :mod:`automaton_monitor.dfa_cache` (keyed by the formula text, its grammar and the
   translator's version), so only the first process that meets a formula pays the translation.
 """
@@ -263,18 +265,54 @@ def colour_sequence_dfa(colours: Sequence[str]) -> Dfa:
 
 
 def translate_with_flloat(formula: TaskFormula) -> Dfa:
-    """flloat's translation of ``formula.text``, made canonical (no cache, no shortcut).
+    """flloat's translation of ``formula.text`` over our alphabet, made canonical (no cache).
+
+    flloat's own ``to_automaton`` steps every macrostate on all ``2^|P|`` interpretations and
+    then determinises and minimises the result symbolically with sympy; a step here reads only
+    ``''`` or one proposition, so this runs flloat's macrostate construction
+    (``flloat.flloat._make_transition`` / ``_is_true``, the same functions ``to_automaton``
+    uses, flloat 0.3) on those ``1 + |P|`` labels only. The macrostates already form a DFA,
+    which :func:`canonical_dfa` minimises: 3 to 10 times faster, and the identical ``Dfa``
+    (``tests/test_translation.py`` compares with :func:`dfa_from_automaton` of flloat's own
+    automaton).
 
     Raises :class:`FormulaError` for a parse or translation error.
     """
+    # flloat (and sympy) are imported only when a formula is translated: a cache hit, a colour
+    # list and Task.from_description never need them.
+    from flloat.flloat import _is_true, _make_transition
+    from flloat.pl import PLAtomic, PLTrue
+
     parsed = parse_formula(formula)
     propositions = formula_propositions(parsed)
+    labels = (NO_EVENT,) + propositions
+    interpretation = {label: ({label: True} if label else {}) for label in labels}
     try:
-        automaton = parsed.to_automaton()
+        nnf = parsed.to_nnf()
+        initial = frozenset({frozenset({PLAtomic(nnf)})})
+        number = {initial: 0}
+        macrostates = [initial]
+        accepting = {0} if nnf.delta({}, epsilon=True) == PLTrue() else set()
+        reached: set[int] = set()  # as in to_automaton: a state reached is tested by _is_true
+        rows: list[dict[str, int]] = []
+        while len(rows) < len(macrostates):
+            row = {}
+            for label in labels:
+                successor = _make_transition(macrostates[len(rows)], interpretation[label])
+                if successor not in number:
+                    number[successor] = len(macrostates)
+                    macrostates.append(successor)
+                v = row[label] = number[successor]
+                if v not in reached:
+                    reached.add(v)
+                    if _is_true(successor):
+                        accepting.add(v)
+            rows.append(row)
     except Exception as error:  # flloat raises plain exceptions from its translation
         raise FormulaError(f'flloat cannot translate {formula.text!r}: {error}',
                            formula.text) from error
-    return dfa_from_automaton(automaton, propositions)
+    failure = {u for u, d in enumerate(distances_to(rows, accepting)) if d is None}
+    return canonical_dfa(rows, 0, accepting, failure, propositions)
 
 
 @functools.lru_cache(maxsize=64)
@@ -292,11 +330,12 @@ def build_dfa(formula: TaskFormula) -> Dfa:
         return colour_sequence_dfa(formula.colours)
     key = dfa_cache.cache_key(formula.text, formula.parser_kind)
     dfa = dfa_cache.load(key, Dfa.from_dict)
-    if dfa is None:
-        dfa = translate_with_flloat(formula)
+    if dfa is not None:
         _check_decided(formula, dfa)
-        dfa_cache.store(key, dfa.to_dict())
-    _check_decided(formula, dfa)
+        return dfa
+    dfa = translate_with_flloat(formula)
+    _check_decided(formula, dfa)  # only tasks that can be learned are stored
+    dfa_cache.store(key, dfa.to_dict())
     return dfa
 
 

@@ -87,9 +87,8 @@ class MapSpec:
         if self.kind not in TASK_KINDS:
             raise GenerationError(f'{self.name}: task kind {self.kind!r} is not one of '
                                   f'{", ".join(TASK_KINDS)}')
-        low = 2
-        if not low <= self.colours <= len(COLOUR_ORDER):
-            raise GenerationError(f'{self.name}: {self.colours} colours: give {low} to '
+        if not 2 <= self.colours <= len(COLOUR_ORDER):
+            raise GenerationError(f'{self.name}: {self.colours} colours: give 2 to '
                                   f'{len(COLOUR_ORDER)}')
 
     @property
@@ -263,7 +262,10 @@ def generate(spec: MapSpec, resolution: float = 0.1, max_steps: int = 400) -> Ge
         if layout is None:
             continue
         grid = parse_map(''.join(f'|{"".join(row)}|\n' for row in layout), source=spec.name)
-        result = plan(grid, tables, resolution=resolution, max_steps=max_steps)
+        try:
+            result = plan(grid, tables, resolution=resolution, max_steps=max_steps)
+        except ValueError as error:  # a map too large for the planner's key space
+            raise GenerationError(f'{spec.name}: {error}') from None
         if result.steps is not None:
             return GeneratedMap(spec, grid, task, result.steps, attempt)
     raise GenerationError(f'{spec.name}: no solvable map in {MAX_ATTEMPTS} attempts (fewer '

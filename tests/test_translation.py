@@ -1,0 +1,40 @@
+"""Our translation over the one-proposition alphabet gives the DFA of flloat's to_automaton."""
+
+import pytest
+
+from automaton_monitor.dfa import dfa_from_automaton, translate_with_flloat
+from automaton_monitor.formula import FormulaError, classify_task, formula_propositions, \
+    parse_formula
+
+FORMULAS = [
+    '!green U blue',
+    'G(!yellow) & F blue',
+    'F blue & F red',
+    '(!yellow U blue) & F red',
+    'F(blue & X F green)',
+    'G(!red) & F(blue & X F green)',
+    '<!blue*; blue; !green*; green>end',
+    '<true*; blue; true*; green>tt',
+    'X blue',       # blue exactly at the second step
+    'G(blue)',      # accepting at once: the empty trace satisfies it
+    'F(blue & !blue)',  # unsatisfiable
+]
+
+
+@pytest.mark.parametrize('text', FORMULAS)
+def test_same_dfa_as_flloats_to_automaton(text):
+    formula = classify_task(text)
+    parsed = parse_formula(formula)
+    reference = dfa_from_automaton(parsed.to_automaton(), formula_propositions(parsed))
+    assert translate_with_flloat(formula) == reference
+
+
+def test_failure_states_are_found():
+    dfa = translate_with_flloat(classify_task('G(!yellow) & F(blue & X F red)'))
+    assert dfa.failure and dfa.step(dfa.initial, 'yellow') in dfa.failure
+    assert dfa.n_states == 4  # blue to go, red to go, goal, failure
+
+
+def test_a_parse_error_is_a_formula_error():
+    with pytest.raises(FormulaError, match='line 1'):
+        translate_with_flloat(classify_task('F(blue &'))
