@@ -29,8 +29,9 @@ seconds for a six-colour list, minutes on a loaded machine):
 
 - a colour list is built directly (:func:`colour_sequence_dfa`): its LDLf expansion is a chain
   whose canonical DFA is known; it equals flloat's (``tests/test_colour_sequence.py``);
-- every other formula is translated by flloat's construction over our alphabet only
-  (:func:`translate_with_flloat`, 3-10 x faster than flloat's ``to_automaton``), and its
+- every other formula is translated by flloat's construction over our alphabet only, without
+  sympy (:mod:`automaton_monitor.translation`, several times faster than flloat's
+  ``to_automaton``), and its
   canonical DFA is kept in the on-disk cache of
   :mod:`automaton_monitor.dfa_cache` (keyed by the formula text, its grammar and the
   translator's version), so only the first process that meets a formula pays the translation.
@@ -46,6 +47,7 @@ from typing import Any, Iterable, Sequence
 from automaton_monitor import dfa_cache
 from automaton_monitor.formula import (
     FormulaError, TaskFormula, classify_task, formula_propositions, parse_formula)
+from automaton_monitor.translation import macrostate_automaton
 
 #: The label of a step in which no proposition of the formula is true.
 NO_EVENT = ''
@@ -267,47 +269,17 @@ def colour_sequence_dfa(colours: Sequence[str]) -> Dfa:
 def translate_with_flloat(formula: TaskFormula) -> Dfa:
     """flloat's translation of ``formula.text`` over our alphabet, made canonical (no cache).
 
-    flloat's own ``to_automaton`` steps every macrostate on all ``2^|P|`` interpretations and
-    then determinises and minimises the result symbolically with sympy; a step here reads only
-    ``''`` or one proposition, so this runs flloat's macrostate construction
-    (``flloat.flloat._make_transition`` / ``_is_true``, the same functions ``to_automaton``
-    uses, flloat 0.3) on those ``1 + |P|`` labels only. The macrostates already form a DFA,
-    which :func:`canonical_dfa` minimises: 3 to 10 times faster, and the identical ``Dfa``
-    (``tests/test_translation.py`` compares with :func:`dfa_from_automaton` of flloat's own
-    automaton).
+    :func:`automaton_monitor.translation.macrostate_automaton` runs flloat's construction on
+    the ``1 + |P|`` labels a step can read, without sympy; the result is the ``Dfa`` that
+    :func:`dfa_from_automaton` makes of flloat's own ``to_automaton``
+    (``tests/test_translation.py``), several times faster.
 
     Raises :class:`FormulaError` for a parse or translation error.
     """
-    # flloat (and sympy) are imported only when a formula is translated: a cache hit, a colour
-    # list and Task.from_description never need them.
-    from flloat.flloat import _is_true, _make_transition
-    from flloat.pl import PLAtomic, PLTrue
-
     parsed = parse_formula(formula)
     propositions = formula_propositions(parsed)
-    labels = (NO_EVENT,) + propositions
-    interpretation = {label: ({label: True} if label else {}) for label in labels}
     try:
-        nnf = parsed.to_nnf()
-        initial = frozenset({frozenset({PLAtomic(nnf)})})
-        number = {initial: 0}
-        macrostates = [initial]
-        accepting = {0} if nnf.delta({}, epsilon=True) == PLTrue() else set()
-        reached: set[int] = set()  # as in to_automaton: a state reached is tested by _is_true
-        rows: list[dict[str, int]] = []
-        while len(rows) < len(macrostates):
-            row = {}
-            for label in labels:
-                successor = _make_transition(macrostates[len(rows)], interpretation[label])
-                if successor not in number:
-                    number[successor] = len(macrostates)
-                    macrostates.append(successor)
-                v = row[label] = number[successor]
-                if v not in reached:
-                    reached.add(v)
-                    if _is_true(successor):
-                        accepting.add(v)
-            rows.append(row)
+        rows, accepting = macrostate_automaton(parsed, (NO_EVENT,) + propositions)
     except Exception as error:  # flloat raises plain exceptions from its translation
         raise FormulaError(f'flloat cannot translate {formula.text!r}: {error}',
                            formula.text) from error

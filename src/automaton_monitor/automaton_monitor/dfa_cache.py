@@ -34,7 +34,7 @@ from typing import Any, Callable, TypeVar
 #: Environment variable naming the cache directory ('' or 'off' = no cache).
 CACHE_ENV = 'SAPIENTINO_DFA_CACHE'
 #: Version of our flloat-automaton -> Dfa conversion (part of every key).
-TRANSLATION_VERSION = 2
+TRANSLATION_VERSION = 3
 #: Format tag of an entry file.
 ENTRY_FORMAT = 'sapientino-dfa-cache/1'
 
