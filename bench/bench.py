@@ -140,7 +140,8 @@ def run_job(job: Job) -> dict:
                            job.eval_starts, job.max_episode_steps)
     else:
         options = TrainerOptions(
-            map=map_arg, task=task_string, episodes=job.episodes, seed=job.seed, crm=job.config == 'crm',
+            map=map_arg, task=task_string, episodes=job.episodes, seed=job.seed,
+            crm=job.config == 'crm',
             max_episode_steps=job.max_episode_steps, eval_every=job.eval_every,
             eval_starts=job.eval_starts, run_dir=str(Path(job.out) / 'runs' / job.name),
             random_start_speed=job.random_start_speed, tensorboard=False, quiet=True)
@@ -194,7 +195,8 @@ def planner_optima(maps: list[SuiteMap], out: Path, resolution: float) -> dict[s
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='bench', description=__doc__.split('\n\n')[0])
     parser.add_argument('--quick', action='store_true',
-                        help='smoke mode: first map of --maps, 1 seed, tiny budgets, 5 evaluation starts')
+                        help='smoke mode: first map of --maps, 1 seed, tiny budgets, 5 '
+                             'evaluation starts')
     parser.add_argument('--suite', choices=SUITES, default='seed',
                         help='seed: the six seed maps; generated: bench/generated_suite '
                              '(default: %(default)s)')
