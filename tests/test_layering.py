@@ -31,12 +31,17 @@ ALLOWED: dict[str, set[str]] = {
     'sapientino_contract': set(),
     'automaton_monitor': {'sapientino_contract'},
     'crm_agent': {'sapientino_contract', 'automaton_monitor'},
-    'sapientino_sim': {'sapientino_contract'},
+    # the simulator; its map generator checks a map's task against the DFA core
+    'sapientino_sim': {'sapientino_contract', 'automaton_monitor'},
     'sapientino_bag': {'sapientino_contract'},
+    # a gymnasium env over the ROS graph: a client of the contract, like the agent
+    'sapientino_gym': {'sapientino_contract', 'automaton_monitor'},
+    'sapientino_viewer': {'sapientino_contract', 'automaton_monitor', 'sapientino_bag'},
     'sapientino_train': {'sapientino_contract', 'automaton_monitor', 'crm_agent',
                          'sapientino_sim', 'sapientino_bag'},
     'sapientino_launch': {'sapientino_contract', 'automaton_monitor', 'crm_agent',
-                          'sapientino_sim', 'sapientino_bag', 'sapientino_train'},
+                          'sapientino_sim', 'sapientino_bag', 'sapientino_train',
+                          'sapientino_gym', 'sapientino_viewer'},
 }
 
 
