@@ -123,7 +123,7 @@ def test_a_generated_map_file_trains_headless(tmp_path):
     task = made.stderr.split('task: ')[1].splitlines()[0]
     assert task == 'G(!yellow) & F(blue & X F red)'
     run_dir = tmp_path / 'run'
-    trained = run_tool([str(ROOT / 'ros2run'), 'crm_agent', 'train_headless', '--map',
+    trained = run_tool([str(ROOT / 'ros2run'), 'sapientino_train', 'train_headless', '--map',
                         str(map_file), '--task', task, '--episodes', '4',
                         '--robots', '2', '--max-episode-steps', '30', '--eval-every', '2',
                         '--eval-starts', '5', '--hidden', '8', '--learning-starts', '5',
