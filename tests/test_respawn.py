@@ -20,14 +20,16 @@ from test_run_sh import ROOT, assert_no_survivors, processes_mentioning, wait_fo
 from transition_replay import check_against_stream, robot_steps_from_bag
 
 EPISODES, MAX_STEPS = 12, 40
+RECORDER_EPISODES = 60
 AGENT = ['--agent-param', 'record_transitions:=true', '--agent-param', 'eval_every:=0',
          '--agent-param', 'hidden:=16', '--agent-param', 'learning_starts:=50']
 
 
-def start(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, Path, Path, Path]:
+def start(tmp_path: Path, *extra: str, episodes: int = EPISODES
+          ) -> tuple[subprocess.Popen, Path, Path, Path]:
     run_dir, bag_dir, out = tmp_path / 'run', tmp_path / 'bags', tmp_path / 'run_sh.out'
     argv = [str(ROOT / 'run.sh'), '--run-dir', str(run_dir), '--bag-dir', str(bag_dir),
-            '--episodes', str(EPISODES), '--max-episode-steps', str(MAX_STEPS), '--respawn',
+            '--episodes', str(episodes), '--max-episode-steps', str(MAX_STEPS), '--respawn',
             *AGENT, *extra]
     with open(out, 'w') as handle:  # a file, not a pipe: nobody has to drain it meanwhile
         proc = subprocess.Popen(argv, cwd=ROOT, stdout=handle, stderr=subprocess.STDOUT,
@@ -119,7 +121,9 @@ def test_a_killed_recorder_continues_the_bag_in_a_new_split(tmp_path):
     from sapientino_bag.bag_reader import BagReader
     from sapientino_bag.metadata import read_metadata
 
-    proc, run_dir, bag_dir, out = start(tmp_path)
+    # Long enough that the respawned recorder is subscribed while training still runs (with
+    # 12 short episodes a loaded machine could finish them all before it records a step).
+    proc, run_dir, bag_dir, out = start(tmp_path, episodes=RECORDER_EPISODES)
     try:
         wait_for(lambda: bag_dir.exists() and any(bag_dir.iterdir()), 120, 'the bag folder')
         kill_and_wait_for_return(proc, run_dir, 'recorder_node')
@@ -130,7 +134,7 @@ def test_a_killed_recorder_continues_the_bag_in_a_new_split(tmp_path):
     assert proc.returncode == 0, text
     assert 'run.sh: recorder_node died (exit code -9); restarting it' in text
     summary = json.loads((run_dir / 'summary.json').read_text())
-    assert summary['episodes'] == EPISODES
+    assert summary['episodes'] == RECORDER_EPISODES
     (bag,) = list(bag_dir.iterdir())
     metadata = read_metadata(bag)
     names = [f.path for f in metadata.files]
@@ -139,7 +143,14 @@ def test_a_killed_recorder_continues_the_bag_in_a_new_split(tmp_path):
     recorded = {}
     for message in BagReader(bag).messages():
         recorded[message.topic] = recorded.get(message.topic, 0) + 1
-    assert recorded == {t.name: t.message_count for t in metadata.topics if t.message_count}
+    stored = {t.name: t.message_count for t in metadata.topics if t.message_count}
+    # The new recorder's latched subscriptions get the map and the task delivered again, so
+    # the second split starts with them too (as repeat_transient_local would write them);
+    # read as one series, the bag yields each such copy once (the same publish time and bytes).
+    for topic in ('/map', '/map_markers', '/dfa/description'):
+        assert stored[topic] == 2 and recorded[topic] == 1, topic
+        stored[topic] = 1
+    assert recorded == stored
     assert sum(f.message_count for f in metadata.files) == metadata.message_count
     # Both splits hold steps, the new one after the old; what the killed recorder had not
     # flushed (at most one chunk_interval) and what was published while no recorder ran are
@@ -147,7 +158,7 @@ def test_a_killed_recorder_continues_the_bag_in_a_new_split(tmp_path):
     first, second = metadata.files
     assert first.message_count > 0 and second.message_count > 0
     assert second.starting_time_ns >= first.starting_time_ns + first.duration_ns
-    assert 0 < recorded['/odom'] <= summary['env_steps'] + EPISODES + 2
+    assert 0 < recorded['/odom'] <= summary['env_steps'] + RECORDER_EPISODES + 2
     log = (run_dir / 'logs' / 'recorder_node.log').read_text(errors='replace')
     assert 'continuing' in log and 'new split follows' in log
     assert_no_survivors(run_dir)
