@@ -125,6 +125,7 @@ _sapi_build_ws() {
     return 0
   fi
   echo "setup: building src/* with colcon into ros_ws/" >&2
+  mkdir -p "$ws" || return 1
   (cd "$ws" && "$_sapi_root/.venv/bin/colcon" --log-base log build --base-paths "$_sapi_root/src" \
       --build-base build --install-base install --symlink-install >/dev/null 2>"$ws/colcon.err") || {
     cat "$ws/colcon.err" >&2; _sapi_fail "colcon build failed (log in ros_ws/log/latest_build)."; return 1; }
