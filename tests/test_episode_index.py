@@ -171,3 +171,33 @@ def test_replay_episode_errors_are_one_line(tmp_path):
             capture_output=True, text=True, timeout=60)
         assert result.returncode != 0 and problem in result.stderr, result.stderr
         assert 'Traceback' not in result.stderr
+
+
+def test_a_colour_received_after_its_step_record_stays_in_that_episode():
+    """Reception order is not publication order: the last step's colour, published before the
+    monitor's record of it, may be received after the record. With publish times (what the
+    recorder knows) it extends that episode's span instead of opening the next one's."""
+    from sapientino_bag.episodes import EpisodeTable
+
+    def record(episode, step, last=False):
+        return Float64MultiArray(data=encode_dfa_step(episode, step, 0, 1 if last else 0, -0.1,
+                                                      last, last, [(1, 1.0, True, True)] * 2))
+
+    table = EpisodeTable()
+    table.add('/colour', 100, String(data=''), publish_time=100)        # step 0 of episode 1
+    table.add('/dfa/step', 110, record(1, 0), publish_time=105)
+    table.add('/dfa/step', 200, record(1, 1, last=True), publish_time=190)
+    table.add('/colour', 210, String(data='blue'), publish_time=180)     # published before it
+    table.add('/colour', 300, String(data=''), publish_time=295)        # episode 2, step 0
+    table.add('/dfa/step', 310, record(2, 0), publish_time=305)
+    first, second = table.episodes()
+    assert (first.last_ns, first.colours) == (210, ['blue'])
+    assert second.begin_ns == 211 and second.colours == []
+    # Without publish times (a bag read back by log time alone) nothing changes.
+    plain = EpisodeTable()
+    for topic, log_time, msg in [('/colour', 100, String(data='')),
+                                 ('/dfa/step', 110, record(1, 0)),
+                                 ('/dfa/step', 200, record(1, 1, last=True)),
+                                 ('/colour', 210, String(data='blue'))]:
+        plain.add(topic, log_time, msg)
+    assert plain.episodes()[0].last_ns == 200

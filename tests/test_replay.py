@@ -125,7 +125,8 @@ def test_a_run_sh_bag_replays_every_message(ros_graph, run_sh_bag, tmp_path):
     bag = BagReader(run_sh_bag)
     # as in every ./run.sh bag: the latched topics are first heard after the bag's start
     first = {m.topic: m.log_time for m in reversed(list(bag.messages()))}
-    assert all(first[t] > bag.metadata.starting_time_ns for t in ('/map', '/dfa/description'))
+    # (one of them may be the bag's very first message; one heard later is the bug's condition)
+    assert any(first[t] > bag.metadata.starting_time_ns for t in ('/map', '/dfa/description'))
     expected = by_topic(bag.messages())
     replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'all',
                                     ['--rate', '4'], bag.metadata.message_count)

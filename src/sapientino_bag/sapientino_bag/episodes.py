@@ -62,17 +62,36 @@ class EpisodeTable:
         self._pending_colours: dict[str, list[str]] = {}
         self._pending_odom: dict[str, list[tuple[float, float]]] = {}
         self._last_record_ns: dict[str, int] = {}
+        # namespace -> (publish time of its last dfa/step record, that record's episode)
+        self._last_record: dict[str, tuple[int, Episode]] = {}
 
     @staticmethod
     def wants(topic: str) -> bool:
         return _split(topic) is not None
 
-    def add(self, topic: str, log_time: int, msg) -> None:
+    def add(self, topic: str, log_time: int, msg, publish_time: int | None = None) -> None:
+        """``publish_time``: the source timestamp where known (the recorder). Reception order
+        across topics is not publication order: a step's ``colour``, published before the
+        monitor's record of that step, can be received after it. A robot message published
+        before the last record then belongs to that record's episode, whose span it extends,
+        and not to the next one."""
         split = _split(topic)
         if split is None:
             return
         namespace, kind = split
-        if kind == COLOUR_TOPIC:
+        last = self._last_record.get(namespace)
+        trailing = (kind != STEP_TOPIC and publish_time is not None and last is not None
+                    and publish_time <= last[0])
+        if trailing:
+            ep = last[1]
+            ep.last_ns = max(ep.last_ns, log_time)
+            self._last_record_ns[namespace] = max(self._last_record_ns[namespace], log_time)
+            if kind == COLOUR_TOPIC and msg.data:
+                ep.colours.append(str(msg.data))
+            elif kind == ODOM_TOPIC:
+                p = msg.pose.pose.position
+                ep.trajectory.append((float(p.x), float(p.y)))
+        elif kind == COLOUR_TOPIC:
             self._pending_colours.setdefault(namespace, []).append(str(msg.data))
         elif kind == ODOM_TOPIC:
             p = msg.pose.pose.position
@@ -90,6 +109,8 @@ class EpisodeTable:
                     namespace, number, begin_ns=0 if previous is None else previous + 1,
                     first_ns=log_time)
             self._last_record_ns[namespace] = log_time
+            self._last_record[namespace] = (log_time if publish_time is None else publish_time,
+                                            ep)
             ep.last_ns = log_time
             ep.steps = max(ep.steps, step)
             if step >= 1:

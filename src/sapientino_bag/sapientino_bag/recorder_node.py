@@ -263,7 +263,8 @@ class RecorderNode(Node):
         cls = self.episode_types.get(topic)
         if cls is not None:
             try:
-                self.episodes.add(topic, log_time, deserialize_message(data, cls))
+                self.episodes.add(topic, log_time, deserialize_message(data, cls),
+                                  info.get('source_timestamp') or log_time)
             except Exception as exc:  # noqa: BLE001 - a bad message must not stop recording
                 self.get_logger().warn(f'{topic}: not in the episode index ({exc})')
         try:
