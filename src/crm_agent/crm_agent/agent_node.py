@@ -29,7 +29,7 @@ from crm_agent.agent_setup import (agent_summary, build_agent, gamma_warning,
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, task_key
 from crm_agent.dqn import DQNConfig
 from crm_agent.features import Extent
-from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
+from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep, take_round
 from crm_agent.lookahead import walls_from_occupancy
 from crm_agent.options import parameter_table
 from crm_agent.peer_return import Announcement, PeerReturns, map_key
@@ -210,6 +210,7 @@ class AgentNode(Node):
                 f'({self.agent.peer_restarts} so far)')
             self.reset_gate.peer_returned(robot, time.monotonic())
             self.start_episode(robot)
+            self._run_round()   # the other robots' round no longer waits for this one
 
     def try_start(self) -> None:
         """Build the learner once the task, the extent and the services are known.
@@ -363,22 +364,39 @@ class AgentNode(Node):
             self.realtime.on_dfa_state(name, int(msg.data))
 
     def _advance(self, name: str) -> None:
-        robot = self.robots[name]
+        """Hold the robot's next aligned step; once every running robot holds one, the round
+        goes: all actions in one forward pass, the commands out, then the gradient steps the
+        schedule owes while the simulators and monitors answer (crm_agent.lockstep)."""
+        if self.robots[name].hold_ready():
+            self.progress_at[name] = time.monotonic()
+        self._run_round()
+
+    def _run_round(self) -> None:
+        steps = take_round(self.robots.values())
+        if not steps:
+            return
         try:
-            while (step := robot.take_ready()) is not None:
-                self.progress_at[name] = time.monotonic()
-                outcome = self.agent.process(robot, step)
+            outcomes = self.agent.process_round(steps)
+            for outcome in outcomes:
                 if isinstance(outcome, Act):
-                    self._publish(name, outcome.action, outcome.v_last)
-                elif isinstance(outcome, EpisodeOver):
+                    self._publish(outcome.robot, outcome.action, outcome.v_last)
+            for outcome in outcomes:
+                if isinstance(outcome, EpisodeOver):
                     self._episode_over(dict(outcome.row, wall_s=round(self.report.elapsed, 3)))
-                    self.start_episode(name)
-                    return
-        except Exception as error:  # never die of a message: log and restart the episode
-            self._warn(f'robot {name!r}: step failed ({error!r}); restarting the episode',
-                       error=True)
-            self.agent.restart(robot.greedy)
-            self.start_episode(name)
+                    self.start_episode(outcome.robot)
+        except Exception as error:  # never die of a message: log and restart the episodes
+            for robot, _ in steps:
+                if robot.phase not in (Phase.RUNNING, Phase.OVER):
+                    continue   # already in its next episode
+                self._warn(f'robot {robot.name!r}: step failed ({error!r}); restarting the '
+                           f'episode', error=True)
+                self.agent.restart(robot.greedy)
+                self.start_episode(robot.name)
+            return
+        try:
+            self.agent.learn()
+        except Exception as error:  # the robots go on; the schedule asks again next round
+            self._warn(f'gradient steps failed ({error!r})', error=True)
 
     def _publish(self, name: str, action: int, v_last: float) -> None:
         twist = action_to_twist(action, v_last, self.o.turn_deg, self.o.accel, self.o.dt)
@@ -431,8 +449,8 @@ class AgentNode(Node):
             else:
                 self.reset_gate.waiting.discard(name)
         for name, robot in self.robots.items():
-            if robot.phase in (Phase.IDLE, Phase.OVER):
-                continue
+            if robot.phase in (Phase.IDLE, Phase.OVER) or robot.held is not None:
+                continue   # a held step waits for its round, not for a message
             if now - self.progress_at[name] > self.o.step_timeout:
                 self.aborted += 1
                 self.get_logger().warning(
@@ -441,6 +459,7 @@ class AgentNode(Node):
                 self.agent.restart(robot.greedy)
                 self.reset_gate.step_timed_out(name)
                 self.start_episode(name)
+        self._run_round()   # the robots whose round waited for a restarted one go on
 
     # -- real-time driving (eval mode, lockstep:=false) ---------------------------------------
 

@@ -27,6 +27,7 @@ import numpy as np
 from crm_agent.crm import crm_from_rows
 from crm_agent.features import pose_from_features
 from crm_agent.lookahead import symbol_of_table
+from crm_agent.realtime_learning import EpisodeSchedule
 from sapientino_contract.dfa_step import DfaStep
 
 
@@ -79,6 +80,8 @@ class RobotLockstep:
     episode_return: float = 0.0
     steps: int = 0                        # actions taken this episode
     success: bool = False
+    # The aligned step taken out and held until its round is complete (take_round).
+    held: AlignedStep | None = None
 
     # -- reset protocol ----------------------------------------------------------------------
 
@@ -97,6 +100,7 @@ class RobotLockstep:
         self.episode_return = 0.0
         self.steps = 0
         self.success = False
+        self.held = None
 
     def monitor_reset_done(self, monitor_episode: int) -> None:
         """The monitor answered ``dfa/reset`` with its new episode number; records of other
@@ -141,15 +145,38 @@ class RobotLockstep:
         self.next_index += 1
         return step
 
+    def hold_ready(self) -> bool:
+        """Take the next aligned step out and hold it for its round; True when one is held."""
+        if self.held is None:
+            self.held = self.take_ready()
+        return self.held is not None
+
     @property
     def waiting_for(self) -> str:
         """What the robot is waiting for (for timeouts and diagnostics)."""
         if self.phase != Phase.RUNNING:
             return self.phase.value
+        if self.held is not None:
+            return f'step {self.held.index}: the other robots of its round'
         k = self.next_index
         missing = [what for what, have in (('odom', k in self.odometry),
                                            ('dfa/step', k in self.records)) if not have]
         return f'step {k}: ' + (' and '.join(missing) or 'nothing')
+
+
+def take_round(robots) -> list[tuple[RobotLockstep, AlignedStep]]:
+    """One round of lockstep steps: the held step of every robot (:meth:`RobotLockstep.
+    hold_ready`), once no running robot is still waiting for its step; else ``[]``. Robots
+    that are resetting or idle do not hold a round up (they join the next one)."""
+    robots = list(robots)
+    if any(r.phase == Phase.RUNNING and r.held is None for r in robots):
+        return []
+    steps = []
+    for robot in robots:
+        if robot.held is not None:
+            steps.append((robot, robot.held))
+            robot.held = None
+    return steps
 
 
 # ---- what the agent does with aligned steps -------------------------------------------------
@@ -181,7 +208,15 @@ class LockstepAgent:
     ``learner`` is a :class:`crm_agent.learner.Learner`; ``decision_states`` the DFA's
     non-terminal states (CRM's u-bar); ``train`` False = every episode greedy, nothing stored.
     Training episodes are budgeted by ``episodes``; after every ``eval_every`` finished training
-    episodes the next ``eval_episodes`` episodes are greedy evaluations (not learned from).
+    episodes the next ``eval_episodes`` episodes are greedy evaluations (not learned from; the
+    order is :class:`crm_agent.realtime_learning.EpisodeSchedule`'s).
+
+    **Acting before learning.** :meth:`process_round` stores the experiences of a round of
+    steps (one per robot) and chooses the robots' next actions in one batched forward pass;
+    it does not train. The caller publishes the commands and then calls :meth:`learn`, which
+    runs the gradient steps the schedule owes (``learner.train_due``: the same updates per
+    env step as the headless trainer) while the simulators and monitors answer. An action
+    therefore uses weights that are at most one round of updates older.
     """
 
     def __init__(self, learner, decision_states: np.ndarray, use_crm: bool,
@@ -194,13 +229,8 @@ class LockstepAgent:
         self.use_crm = use_crm
         self.max_episode_steps = int(max_episode_steps)
         self.train = train
-        self.episodes = int(episodes)
-        self.eval_every = int(eval_every)
-        self.eval_episodes = int(eval_episodes)
+        self.schedule = EpisodeSchedule(train, episodes, eval_every, eval_episodes)
         self.transition_log = transition_log   # callable(dict) or None
-        self.started_train = self.finished_train = 0
-        self.started_greedy = self.finished_greedy = 0
-        self.pending_greedy = 0
         self.misaligned = 0                    # records whose u disagreed with ours (must be 0)
         self.peer_restarts = 0                 # episodes cut by a peer's restart, begun again
         # crm_agent.lookahead.MapModel learned from every step (what entering a cell gives);
@@ -210,55 +240,45 @@ class LockstepAgent:
         self.extent = extent
         self.task_tables = task_tables
 
-    # -- the episode schedule ----------------------------------------------------------------
+    # -- the episode schedule (crm_agent.realtime_learning.EpisodeSchedule) -------------------
 
     def next_episode(self) -> bool | None:
         """Greedy (True), training (False) or no more episodes (None) for a robot that is free."""
-        if not self.train:
-            if self.started_greedy < self.episodes:
-                self.started_greedy += 1
-                return True
-            return None
-        if self.pending_greedy > 0:
-            self.pending_greedy -= 1
-            self.started_greedy += 1
-            return True
-        if self.started_train < self.episodes:
-            self.started_train += 1
-            return False
-        return None
+        return self.schedule.next()
 
     @property
     def all_started(self) -> bool:
         """No episode is left to start (robots finishing their last one may still run)."""
-        if not self.train:
-            return self.started_greedy >= self.episodes
-        return self.started_train >= self.episodes and self.pending_greedy == 0
+        return self.schedule.all_started
+
+    @property
+    def started_train(self) -> int:
+        return self.schedule.started_train
+
+    @property
+    def finished_train(self) -> int:
+        return self.schedule.finished_train
+
+    @property
+    def finished_greedy(self) -> int:
+        return self.schedule.finished_greedy
 
     def restart(self, greedy: bool) -> None:
         """An episode abandoned before its end (a step timed out) is started again."""
-        if greedy:
-            self.started_greedy -= 1
-            if self.train:
-                self.pending_greedy += 1
-        else:
-            self.started_train -= 1
+        self.schedule.restart(greedy)
 
     def schedule_state(self) -> dict:
         """The episode schedule's counters, stored in checkpoints (a resumed run goes on)."""
-        return {'finished_train': self.finished_train, 'finished_greedy': self.finished_greedy,
-                'pending_greedy': self.pending_greedy}
+        return self.schedule.state()
 
     def resume(self, schedule: dict) -> None:
         """Continue the schedule a checkpoint stored (:meth:`schedule_state`): the episodes
         finished then count, the rest of ``episodes`` follow; episodes under way when the
         checkpoint was written are begun again."""
-        self.started_train = self.finished_train = int(schedule['finished_train'])
-        self.started_greedy = self.finished_greedy = int(schedule['finished_greedy'])
-        self.pending_greedy = int(schedule['pending_greedy'])
-        if self.learner.episodes != self.finished_train:
+        if self.learner.episodes != int(schedule['finished_train']):
             raise ValueError(f'the checkpoint counts {self.learner.episodes} training '
-                             f'episodes, its schedule {self.finished_train}')
+                             f'episodes, its schedule {schedule["finished_train"]}')
+        self.schedule.resume(schedule)
 
     def cut_by_peer(self, robot: RobotLockstep) -> bool:
         """A peer of ``robot`` (its simulator or monitor) came back after dying: the episode
@@ -271,49 +291,79 @@ class LockstepAgent:
         self.restart(robot.greedy)
         return True
 
-    # -- one aligned step --------------------------------------------------------------------
+    # -- aligned steps -----------------------------------------------------------------------
 
     def process(self, robot: RobotLockstep, step: AlignedStep) -> Act | EpisodeOver:
+        """One robot's step (a round of one); the caller runs :meth:`learn` after acting."""
+        return self.process_round([(robot, step)])[0]
+
+    def process_round(self, steps: list[tuple[RobotLockstep, AlignedStep]]
+                      ) -> list[Act | EpisodeOver]:
+        """A round of aligned steps (at most one per robot): store what they teach, then the
+        next actions of the robots whose episodes go on, one forward pass per kind (training
+        or greedy). Outcomes in the order of ``steps``. No gradient step here: :meth:`learn`."""
+        outcomes: list[Act | EpisodeOver | None] = []
+        acting: dict[bool, list[int]] = {False: [], True: []}
+        for i, (robot, step) in enumerate(steps):
+            if self._observe(robot, step):
+                robot.phase = Phase.OVER
+                outcomes.append(EpisodeOver(robot.name, self._finish(robot)))
+            else:
+                outcomes.append(None)
+                acting[robot.greedy or not self.train].append(i)
+        for greedy, indices in acting.items():
+            if not indices:
+                continue
+            obs = np.stack([steps[i][1].odometry.features for i in indices])
+            states = np.array([steps[i][0].dfa_state for i in indices], dtype=np.int64)
+            actions = self.learner.act(obs, states, greedy=greedy)
+            for i, action in zip(indices, actions):
+                robot, step = steps[i]
+                robot.last_odometry = step.odometry
+                robot.last_action = int(action)
+                outcomes[i] = Act(robot.name, int(action), step.odometry.v)
+        return outcomes
+
+    def learn(self) -> int:
+        """The gradient steps the schedule owes now (after the round's commands went out);
+        returns how many ran."""
+        if not self.train:
+            return 0
+        return len(self.learner.train_due())
+
+    def _observe(self, robot: RobotLockstep, step: AlignedStep) -> bool:
+        """Book step ``step`` of ``robot`` (store its experiences); True when the episode is
+        over."""
         record = step.record
-        over = False
         if step.index == 0:
             # Step 0 is the start cell's event: no action led to it, nothing to learn.
             robot.dfa_state = record.next_dfa_state
-            over = record.terminal
             robot.success = record.success
-        else:
-            if record.dfa_state != robot.dfa_state:
-                self.misaligned += 1
-            learn = self.train and not robot.greedy
-            experiences = self._crm_from_rows(
-                robot.last_odometry.features, robot.last_action, step.odometry.features, record,
-                self.decision_states, self.use_crm)
-            if learn:
-                self.learner.observe(experiences, env_steps=1)
-            if self.map_model is not None:
-                self._learn_map(robot.last_odometry.features, step.odometry.features, record)
-            if self.transition_log is not None:
-                self.transition_log({
-                    'robot': robot.name, 'monitor_episode': record.episode, 'step': record.step,
-                    'dfa_state': robot.dfa_state, 'action': robot.last_action,
-                    'reward': record.reward, 'next_dfa_state': record.next_dfa_state,
-                    'terminal': record.terminal, 'success': record.success,
-                    'obs': ' '.join(f'{v:.9g}' for v in robot.last_odometry.features),
-                    'next_obs': ' '.join(f'{v:.9g}' for v in step.odometry.features),
-                    'stored': experiences.size if learn else 0})
-            robot.episode_return += record.reward
-            robot.steps += 1
-            robot.dfa_state = record.next_dfa_state
-            robot.success = record.success
-            over = record.terminal or robot.steps >= self.max_episode_steps
-        if over:
-            robot.phase = Phase.OVER
-            return EpisodeOver(robot.name, self._finish(robot))
-        action = int(self.learner.act(step.odometry.features[None], np.array([robot.dfa_state]),
-                                      greedy=robot.greedy or not self.train)[0])
-        robot.last_odometry = step.odometry
-        robot.last_action = action
-        return Act(robot.name, action, step.odometry.v)
+            return bool(record.terminal)
+        if record.dfa_state != robot.dfa_state:
+            self.misaligned += 1
+        learn = self.train and not robot.greedy
+        experiences = self._crm_from_rows(
+            robot.last_odometry.features, robot.last_action, step.odometry.features, record,
+            self.decision_states, self.use_crm)
+        if learn:
+            self.learner.store(experiences, env_steps=1)
+        if self.map_model is not None:
+            self._learn_map(robot.last_odometry.features, step.odometry.features, record)
+        if self.transition_log is not None:
+            self.transition_log({
+                'robot': robot.name, 'monitor_episode': record.episode, 'step': record.step,
+                'dfa_state': robot.dfa_state, 'action': robot.last_action,
+                'reward': record.reward, 'next_dfa_state': record.next_dfa_state,
+                'terminal': record.terminal, 'success': record.success,
+                'obs': ' '.join(f'{v:.9g}' for v in robot.last_odometry.features),
+                'next_obs': ' '.join(f'{v:.9g}' for v in step.odometry.features),
+                'stored': experiences.size if learn else 0})
+        robot.episode_return += record.reward
+        robot.steps += 1
+        robot.dfa_state = record.next_dfa_state
+        robot.success = record.success
+        return bool(record.terminal or robot.steps >= self.max_episode_steps)
 
     def _learn_map(self, features: np.ndarray, next_features: np.ndarray,
                    record: DfaStep) -> None:
@@ -327,16 +377,9 @@ class LockstepAgent:
 
     def _finish(self, robot: RobotLockstep) -> dict:
         learner = self.learner
-        if robot.greedy:
-            self.finished_greedy += 1
-            number = self.finished_greedy
-        else:
-            self.finished_train += 1
+        number = self.schedule.finish(robot.greedy)
+        if not robot.greedy:
             learner.episodes += 1
-            number = self.finished_train
-            if (self.train and self.eval_every > 0 and self.eval_episodes > 0
-                    and self.finished_train % self.eval_every == 0):
-                self.pending_greedy += self.eval_episodes
         return {'episode': number, 'robot': robot.name, 'env_steps': learner.env_steps,
                 'updates': learner.updates, 'length': robot.steps,
                 'return': robot.episode_return, 'success': robot.success,

@@ -184,8 +184,31 @@ class EpisodeSchedule:
             self.pending_greedy += self.eval_episodes
         return self.finished_train
 
+    def restart(self, greedy: bool) -> None:
+        """An episode abandoned before its end is handed out again by :meth:`next` (in train
+        mode an abandoned evaluation comes back before the next training episode)."""
+        if greedy:
+            self.started_greedy -= 1
+            if self.train:
+                self.pending_greedy += 1
+        else:
+            self.started_train -= 1
+
+    def state(self) -> dict:
+        """The counters a checkpoint stores (:meth:`resume` goes on from them)."""
+        return {'finished_train': self.finished_train, 'finished_greedy': self.finished_greedy,
+                'pending_greedy': self.pending_greedy}
+
+    def resume(self, state: dict) -> None:
+        """Continue from :meth:`state`: the episodes finished then count, the rest follow;
+        episodes under way when it was stored are begun again."""
+        self.started_train = self.finished_train = int(state['finished_train'])
+        self.started_greedy = self.finished_greedy = int(state['finished_greedy'])
+        self.pending_greedy = int(state['pending_greedy'])
+
     @property
     def all_started(self) -> bool:
+        """No episode is left to start (robots finishing their last one may still run)."""
         if not self.train:
             return self.started_greedy >= self.episodes
         return self.started_train >= self.episodes and self.pending_greedy == 0
