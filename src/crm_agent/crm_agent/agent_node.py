@@ -119,12 +119,14 @@ class AgentNode(Node):
                 self.resume_services[name] = self.create_service(
                     Trigger, _topic(name, 'resume_episode'),
                     lambda request, response, n=name: self.on_resume(n, response))
-            for msg_type, topic, callback, qos in (
-                    (OdometryMsg, 'odom', self.on_odom, odom_qos),
-                    (Float64MultiArray, 'dfa/step', self.on_dfa_step, STEP_QOS),
-                    (String, 'dfa/description', self.on_description, LATCHED_QOS),
-                    (Int32, 'dfa/state', self.on_dfa_state, LATCHED_QOS),
-                    (OccupancyGrid, 'map', self.on_map, LATCHED_QOS)):
+            inputs = [(OdometryMsg, 'odom', self.on_odom, odom_qos),
+                      (Float64MultiArray, 'dfa/step', self.on_dfa_step, STEP_QOS),
+                      (String, 'dfa/description', self.on_description, LATCHED_QOS),
+                      (OccupancyGrid, 'map', self.on_map, LATCHED_QOS)]
+            if not o.lockstep:   # lockstep reads the state from the records (one message
+                # less per step); real time needs the latched state between events
+                inputs.append((Int32, 'dfa/state', self.on_dfa_state, LATCHED_QOS))
+            for msg_type, topic, callback, qos in inputs:
                 self.subscriptions_.append(self.create_subscription(
                     msg_type, _topic(name, topic), lambda m, n=name, c=callback: c(n, m), qos))
         self.setup_timer = self.create_timer(0.2, self.try_start)

@@ -120,6 +120,7 @@ class SimNode(Node):
         self.reset_srv = self.create_service(Trigger, 'reset', self.on_reset)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.latest_twist: tuple[float, float] | None = None
+        self._odom_msg: Odometry | None = None   # filled again for every step (_odometry)
         self.timer = None
         self.lockstep = self.sim.config.mode == 'lockstep'
         self._start_timer()
@@ -194,19 +195,23 @@ class SimNode(Node):
         self.clock_pub.publish(Clock(clock=stamp))
 
     def _odometry(self, stamp: Time) -> Odometry:
+        """The step's odometry. One message object is filled again for every step (rclpy
+        serialises it inside ``publish``): building a fresh ``Odometry`` and converting its
+        two covariance lists cost more than the simulator step itself."""
         x_ros, y_ros, yaw = to_ros(self.sim.grid, self.sim.state)
-        msg = Odometry()
+        msg = self._odom_msg
+        if msg is None:
+            msg = self._odom_msg = Odometry()
+            msg.header.frame_id = 'odom'
+            msg.child_frame_id = 'base_link'
+            msg.pose.covariance = _diagonal(_COVARIANCE)
+            msg.twist.covariance = _diagonal(_COVARIANCE)
         msg.header.stamp = stamp
-        msg.header.frame_id = 'odom'
-        msg.child_frame_id = 'base_link'
-        msg.pose.pose.position.x = x_ros
-        msg.pose.pose.position.y = y_ros
-        msg.pose.pose.orientation.z = math.sin(yaw / 2.0)
-        msg.pose.pose.orientation.w = math.cos(yaw / 2.0)
-        msg.pose.covariance = _diagonal(_COVARIANCE)
-        msg.twist.twist.linear.x = self.sim.state.v
-        msg.twist.twist.angular.z = self.sim.yaw_rate
-        msg.twist.covariance = _diagonal(_COVARIANCE)
+        position, orientation = msg.pose.pose.position, msg.pose.pose.orientation
+        position.x, position.y = x_ros, y_ros
+        orientation.z, orientation.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+        twist = msg.twist.twist
+        twist.linear.x, twist.angular.z = self.sim.state.v, self.sim.yaw_rate
         return msg
 
     # -- episodes -------------------------------------------------------------------------
