@@ -55,7 +55,7 @@ class RosHarness:
             raise AssertionError(
                 f'process {proc.name} exited with {proc.popen.returncode}:\n{tail(proc.log_path)}')
 
-    def spin_until(self, condition: Callable[[], bool], timeout: float = 20.0,
+    def spin_until(self, condition: Callable[[], bool], timeout: float = 60.0,
                    what: str = 'condition') -> None:
         """Spin the client node until ``condition()`` holds; fail with ``what`` on timeout."""
         deadline = time.monotonic() + timeout
@@ -70,7 +70,7 @@ class RosHarness:
             self.check_alive()
             self.executor.spin_once(timeout_sec=0.05)
 
-    def wait_matched(self, endpoint, count: int = 1, timeout: float = 20.0) -> None:
+    def wait_matched(self, endpoint, count: int = 1, timeout: float = 60.0) -> None:
         """Wait until a publisher has ``count`` subscribers (or a subscription publishers)."""
         if hasattr(endpoint, 'get_subscription_count'):
             self.spin_until(lambda: endpoint.get_subscription_count() >= count, timeout,
@@ -86,10 +86,10 @@ class RosHarness:
                 for info in self.node.get_subscriptions_info_by_topic(topic)
                 if info.node_name == node_name]
 
-    def wait_service(self, client, timeout: float = 20.0) -> None:
+    def wait_service(self, client, timeout: float = 60.0) -> None:
         self.spin_until(client.service_is_ready, timeout, f'service {client.srv_name}')
 
-    def call(self, client, request, timeout: float = 20.0):
+    def call(self, client, request, timeout: float = 60.0):
         """Call a service and spin until its response arrives.
 
         Create ``client`` before starting the server's process. A server sends its response

@@ -115,6 +115,9 @@ def record_bag(g, tmp_path):
         g.spin_until(lambda t=topic: _log_has(recorder, f'recording {t} '),
                      what=f'recorder subscribed to {topic}')
     g.wait_matched(cmd, 2)   # the sim and the recorder
+    for subscription in list(g.node.subscriptions):    # this side matched too: no step 0 lost
+        if subscription.topic_name in ('/odom', '/dfa/step'):
+            g.wait_matched(subscription, 1)
     for actions in EPISODES:
         assert g.call(dfa_reset, Trigger.Request()).success
         n_odom, n_steps = len(odoms), len(steps)

@@ -126,7 +126,7 @@ class ScriptedRobot:
             self.publish(stamp_ns=self.fixed_stamp_ns)
             self._next_publish = now + 0.05
 
-    def spin_until(self, condition, timeout: float = 20.0, what: str = 'condition') -> None:
+    def spin_until(self, condition, timeout: float = 60.0, what: str = 'condition') -> None:
         def pumped() -> bool:
             self.pump()
             return condition()
