@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import load_checkpoint
     from sapientino_train.evaluation import evaluation_starts
-    from crm_agent.features import map_state_features
+    from sapientino_contract.features import map_state_features
     from sapientino_contract.dynamics import Dynamics
     from sapientino_contract.maps import load_map
     from sapientino_contract.vector_sim import VectorSim

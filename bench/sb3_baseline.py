@@ -36,8 +36,8 @@ import numpy as np
 
 from automaton_monitor.shaping import RewardSettings
 from automaton_monitor.task import Task
+from sapientino_contract.features import OBS_DIM, Extent, map_state_features
 from sapientino_train.evaluation import EVAL_SEED, evaluate
-from crm_agent.features import OBS_DIM, Extent, map_state_features
 
 #: rl-baselines3-zoo hyperparams/dqn.yml, LunarLander-v2 (policy MlpPolicy).
 SB3_DQN_KWARGS: dict[str, Any] = {

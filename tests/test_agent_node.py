@@ -15,9 +15,9 @@ import torch
 
 from sapientino_contract.dfa_step import DfaStep
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import OBS_DIM, Extent
 from crm_agent.learner import Learner
 from crm_agent.lockstep import Act, EpisodeOver, LockstepAgent, Odometry, Phase, RobotLockstep
+from sapientino_contract.features import OBS_DIM, Extent
 from transition_replay import check_episode, features_of
 
 torch.set_num_threads(1)

@@ -6,9 +6,9 @@ import torch
 
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import Extent
 from crm_agent.learner import Learner
 from crm_agent.replay_buffer import Transitions
+from sapientino_contract.features import Extent
 
 torch.set_num_threads(1)
 

@@ -14,7 +14,6 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
 
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import OBS_DIM
 from crm_agent.learner import Learner
 from crm_agent.lockstep import LockstepAgent, Phase, RobotLockstep
 from crm_agent.peer_return import Announcement, PeerReturns, map_key
@@ -25,6 +24,7 @@ from sapientino_bag.errors import BagError
 from sapientino_bag.mcap_writer import BagWriter, TopicSpec
 from sapientino_bag.metadata import read_metadata
 from sapientino_bag.recover import recover_bag
+from sapientino_contract.features import OBS_DIM
 
 torch.set_num_threads(1)
 T0 = 1_700_000_000_000_000_000

@@ -1,12 +1,13 @@
-"""crm_agent.features and crm_agent.twist: odometry features and discrete action -> Twist."""
+"""sapientino_contract.features and crm_agent.twist: odometry features, action -> Twist."""
 
 import math
 
 import numpy as np
 import pytest
 
-from crm_agent.features import OBS_DIM, Extent, odometry_features, odometry_features_batch
 from crm_agent.twist import Action, action_to_twist
+from sapientino_contract.features import (OBS_DIM, Extent, odometry_features,
+                                          odometry_features_batch)
 
 
 def test_features_scale_corners_to_unit_box():
@@ -70,7 +71,7 @@ def test_action_numbering_matches_simulator():
 
 
 def test_pose_from_features_inverts_map_state_features():
-    from crm_agent.features import map_state_features, pose_from_features
+    from sapientino_contract.features import map_state_features, pose_from_features
 
     extent = Extent(14, 7, 0.4)
     x = np.array([0.0, 3.25, 13.0, 6.5])

@@ -12,8 +12,8 @@ import torch
 from automaton_monitor.task import Task
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.dqn import DQNConfig
+from sapientino_contract.features import Extent, odometry_features
 from sapientino_train.evaluation import EVAL_SEED, evaluate, evaluation_starts
-from crm_agent.features import Extent, odometry_features
 from sapientino_train.headless_trainer import HeadlessTrainer, TrainerOptions, train
 from sapientino_contract.dynamics import Dynamics, RobotState, start_event, step, to_ros
 from sapientino_contract.maps import load_map

@@ -8,10 +8,10 @@ import pytest
 
 from automaton_monitor.task import Task
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import Extent, map_state_features
 from crm_agent.lookahead import (NO_EVENT, UNSEEN, Lookahead, MapModel, attach_lookahead,
                                  symbol_of_table, walls_from_occupancy)
 from sapientino_contract.dynamics import Dynamics, RobotState, step
+from sapientino_contract.features import Extent, map_state_features
 from sapientino_contract.maps import load_map
 
 

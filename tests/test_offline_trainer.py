@@ -18,8 +18,8 @@ import torch
 
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.crm import tables_from_task
+from sapientino_contract.features import yaw_from_quaternion
 from sapientino_train.evaluation import evaluate
-from crm_agent.features import yaw_from_quaternion
 from sapientino_train.offline_trainer import (OfflineError, RecordedEpisode, RecordedStep,
                                        action_from_twist, build_dataset, episode_transitions,
                                        main, read_bag, relabel_episode)
@@ -244,7 +244,7 @@ def test_transitions_stop_at_the_goal_and_skip_incomplete_steps():
     """Synthetic episode: records after the goal (absorbing rows) give no experiences."""
     from automaton_monitor.task import Task
     from sapientino_contract.dfa_step import decode_dfa_step
-    from crm_agent.features import Extent
+    from sapientino_contract.features import Extent
     from sapientino_train.offline_trainer import OdometrySample
     from sapientino_contract.dynamics import Dynamics
 

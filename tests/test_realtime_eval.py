@@ -35,7 +35,6 @@ from std_msgs.msg import Int32, String
 from automaton_monitor.task import Task
 from crm_agent.checkpoint import save_checkpoint
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import OBS_DIM, Extent
 from crm_agent.learner import Learner
 from crm_agent.lockstep import Odometry as AgentOdometry
 from crm_agent.lookahead import MapModel
@@ -43,6 +42,7 @@ from crm_agent.realtime import LatestOdometry
 from crm_agent.twist import Action
 from ros_harness import workspace_env_with_only
 from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
+from sapientino_contract.features import OBS_DIM, Extent
 from sapientino_contract.maps import load_map
 from sapientino_launch.process_group import ros_args
 from test_layering import closure

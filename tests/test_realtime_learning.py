@@ -11,12 +11,12 @@ from automaton_monitor.shaping import RewardSettings, transition_reward
 from automaton_monitor.task import Task
 from crm_agent.crm import decision_states
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import OBS_DIM
 from crm_agent.learner import Learner
 from crm_agent.lockstep import Odometry
 from crm_agent.realtime import Drive, EpisodeEnd, Hold, Phase, RealtimeAgent, RealtimeLearning
 from crm_agent.realtime_learning import EpisodeSchedule, TickClock, compose_tick, tick_step
 from sapientino_contract.dfa_step import decode_dfa_step, encode_dfa_step
+from sapientino_contract.features import OBS_DIM
 
 TASKS = ['blue,green', 'red,green,blue']
 

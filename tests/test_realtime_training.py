@@ -24,9 +24,9 @@ from std_srvs.srv import Trigger
 from automaton_monitor.task import Task
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import OBS_DIM
 from crm_agent.learner import Learner
 from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.features import OBS_DIM
 from sapientino_contract.maps import load_map
 from sapientino_launch.process_group import ros_args
 from sapientino_train.evaluation import evaluate

@@ -118,7 +118,7 @@ def test_a_stored_configuration_without_the_field_ran_without_bounds(tmp_path):
 
 def test_loaded_checkpoint_and_headless_trainer_set_the_task_bounds(tmp_path):
     from crm_agent.checkpoint import load_checkpoint, save_checkpoint
-    from crm_agent.features import Extent
+    from sapientino_contract.features import Extent
     from sapientino_train.headless_trainer import HeadlessTrainer, TrainerOptions
 
     trainer = HeadlessTrainer(TrainerOptions(map='map2_easy', episodes=1, quiet=True,

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from crm_agent.features import Extent, odometry_features
+from sapientino_contract.features import Extent, odometry_features
 
 
 def features_of(odom_msg, extent: Extent) -> np.ndarray:

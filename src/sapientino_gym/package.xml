@@ -12,6 +12,7 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>automaton_monitor</exec_depend>
+  <exec_depend>sapientino_contract</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <!-- gymnasium from pip (requirements.txt) -->
   <test_depend>python3-pytest</test_depend>

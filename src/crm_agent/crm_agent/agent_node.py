@@ -28,7 +28,6 @@ from crm_agent.agent_setup import (agent_summary, build_agent, gamma_warning,
                                    odometry_from_message, parse_description)
 from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, task_key
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import Extent
 from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
 from crm_agent.lookahead import walls_from_occupancy
 from crm_agent.options import parameter_table
@@ -39,6 +38,7 @@ from crm_agent.reset_gate import PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S, ResetG
 from crm_agent.run_report import episode_row, evaluation_row_from_greedy
 from crm_agent.twist import action_to_twist
 from sapientino_contract.dfa_step import decode_dfa_step
+from sapientino_contract.features import Extent
 from sapientino_contract.node_main import run_node
 
 from geometry_msgs.msg import Twist

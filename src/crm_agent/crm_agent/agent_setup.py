@@ -25,7 +25,6 @@ from crm_agent.agent_options import AgentOptions, ConfigError
 from crm_agent.checkpoint import Checkpoint, state_digest, task_key
 from crm_agent.crm import decision_states
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
 from crm_agent.learner import Learner
 from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
 from crm_agent.lookahead import UNSEEN, MapModel, attach_lookahead
@@ -33,6 +32,7 @@ from crm_agent.realtime import LatestOdometry, RealtimeAgent, RealtimeLearning
 from crm_agent.return_bounds import describe as describe_bounds, return_bounds
 from crm_agent.run_log import append_csv, drop_rows_after
 from crm_agent.run_report import RunReport
+from sapientino_contract.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
 
 
 def parse_description(text: str) -> dict:

@@ -30,11 +30,11 @@ from pathlib import Path
 import torch
 
 from automaton_monitor.task import Task
-from crm_agent.features import Extent
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead
 from crm_agent.return_bounds import return_bounds
 from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
+from sapientino_contract.features import Extent
 
 FORMAT = 'crm_agent-checkpoint/1'
 

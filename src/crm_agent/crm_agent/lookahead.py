@@ -33,8 +33,8 @@ from typing import Callable
 
 import numpy as np
 
-from crm_agent.features import Extent, map_state_features, pose_from_features
 from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.features import Extent, map_state_features, pose_from_features
 from sapientino_contract.maps import GridMap
 from sapientino_contract.vector_sim import VectorSim
 

@@ -28,9 +28,10 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from sapientino_contract.features import Extent
 from sapientino_gym.action_twist import N_ACTIONS
 from sapientino_gym.graph_connection import GraphConnection
-from sapientino_gym.observation import N_ODOMETRY_FEATURES, Extent
+from sapientino_gym.observation import N_ODOMETRY_FEATURES
 from sapientino_gym.ros_robot import Motion, RosRobot
 
 

@@ -24,9 +24,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from sapientino_contract.features import Extent, yaw_from_quaternion
 from sapientino_gym.action_twist import action_to_twist
 from sapientino_gym.graph_connection import GraphConnection
-from sapientino_gym.observation import Extent, observation, yaw_from_quaternion
+from sapientino_gym.observation import observation
 from sapientino_gym.step_pairing import LockstepPairing, Odometry, RealtimeSteps
 
 STEP_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

@@ -18,8 +18,8 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from crm_agent.features import Extent, map_state_features
 from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.features import Extent, map_state_features
 from sapientino_contract.vector_sim import VectorSim, random_starts
 
 #: The evaluation starts are the same for every run: drawn from this seed.

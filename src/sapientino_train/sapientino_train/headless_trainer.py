@@ -32,13 +32,13 @@ from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoi
 from crm_agent.crm import crm_from_tables, tables_from_task
 from crm_agent.dqn import DQNConfig
 from crm_agent.options import RunOptions, add_arguments, from_arguments
-from crm_agent.features import Extent, OBS_DIM, map_state_features
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead
 from crm_agent.return_bounds import return_bounds
 from crm_agent.run_report import RunReport, episode_row
 from crm_agent.twist import Action
 from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.features import Extent, OBS_DIM, map_state_features
 from sapientino_contract.maps import SEED_TASKS, load_map
 from sapientino_contract.vector_sim import VectorSim, random_start_speed
 from sapientino_train.evaluation import EVAL_SEED, EvalResult, evaluate

@@ -51,7 +51,6 @@ from crm_agent.crm import (CounterfactualTables, concat_transitions, crm_from_ta
                            decision_states, tables_from_task)
 from crm_agent.dqn import DQNConfig
 from crm_agent.options import RunOptions, add_arguments, from_arguments
-from crm_agent.features import Extent, OBS_DIM, odometry_features_batch, yaw_from_quaternion
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead, walls_from_occupancy
 from crm_agent.replay_buffer import Transitions
@@ -62,6 +61,8 @@ from sapientino_bag.bag_reader import BagReader
 from sapientino_bag.errors import BagError
 from sapientino_contract.dfa_step import DfaStep, decode_dfa_step
 from sapientino_contract.dynamics import DEFAULT_DYNAMICS, Dynamics
+from sapientino_contract.features import (Extent, OBS_DIM, odometry_features_batch,
+                                          yaw_from_quaternion)
 from sapientino_contract.maps import (BLANK, COLOUR_LEGEND, DEFAULT_INITIAL_CELL, MapError, WALL,
                                       load_map, parse_map)
 from sapientino_train.evaluation import EVAL_SEED, EvalResult, evaluate
