@@ -87,7 +87,7 @@ def profile_agent(map_name: str, steps: int, transition_log: bool) -> dict:
     from automaton_monitor.task import Task
     from crm_agent.agent_setup import odometry_from_message
     from crm_agent.dqn import DQNConfig
-    from crm_agent.features import OBS_DIM, Extent
+    from sapientino_contract.features import OBS_DIM, Extent
     from crm_agent.learner import Learner
     from crm_agent.lockstep import LockstepAgent, RobotLockstep, take_round
     from crm_agent.lookahead import MapModel

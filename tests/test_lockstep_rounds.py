@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from crm_agent.dqn import DQNConfig
-from crm_agent.features import OBS_DIM
+from sapientino_contract.features import OBS_DIM
 from crm_agent.learner import Learner
 from crm_agent.lockstep import Act, LockstepAgent, Odometry, Phase, RobotLockstep, take_round
 from sapientino_contract.dfa_step import DfaStep

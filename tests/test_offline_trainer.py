@@ -18,8 +18,8 @@ import torch
 
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.crm import tables_from_task
+from sapientino_contract.features import yaw_from_quaternion
 from sapientino_train.evaluation import evaluate
-from crm_agent.features import yaw_from_quaternion
 from sapientino_train.offline_trainer import (OfflineError, RecordedEpisode, RecordedStep,
                                        action_from_twist, build_dataset, episode_transitions,
                                        main, read_bag, relabel_episode)
@@ -115,6 +115,9 @@ def record_bag(g, tmp_path):
         g.spin_until(lambda t=topic: _log_has(recorder, f'recording {t} '),
                      what=f'recorder subscribed to {topic}')
     g.wait_matched(cmd, 2)   # the sim and the recorder
+    for subscription in list(g.node.subscriptions):    # this side matched too: no step 0 lost
+        if subscription.topic_name in ('/odom', '/dfa/step'):
+            g.wait_matched(subscription, 1)
     for actions in EPISODES:
         assert g.call(dfa_reset, Trigger.Request()).success
         n_odom, n_steps = len(odoms), len(steps)
@@ -244,7 +247,7 @@ def test_transitions_stop_at_the_goal_and_skip_incomplete_steps():
     """Synthetic episode: records after the goal (absorbing rows) give no experiences."""
     from automaton_monitor.task import Task
     from sapientino_contract.dfa_step import decode_dfa_step
-    from crm_agent.features import Extent
+    from sapientino_contract.features import Extent
     from sapientino_train.offline_trainer import OdometrySample
     from sapientino_contract.dynamics import Dynamics
 

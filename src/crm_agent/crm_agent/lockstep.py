@@ -25,10 +25,10 @@ from enum import Enum
 import numpy as np
 
 from crm_agent.crm import crm_from_rows
-from crm_agent.features import pose_from_features
 from crm_agent.lookahead import symbol_of_table
 from crm_agent.realtime_learning import EpisodeSchedule
 from sapientino_contract.dfa_step import DfaStep
+from sapientino_contract.features import pose_from_features
 
 
 class Phase(Enum):

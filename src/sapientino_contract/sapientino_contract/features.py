@@ -1,5 +1,9 @@
 """Observation features from odometry only (no ROS here).
 
+Part of the contract because every learner's observation is these numbers: the deployable
+agent (``crm_agent``), the trainers (``sapientino_train``) and the gymnasium environment
+(``sapientino_gym``) all compute them here, so a policy trained by one drives with another.
+
 The agent sees the robot the way any odometry publisher reports it: position, heading and
 forward speed in REP-103 coordinates (1 cell = 1 m). Nothing about colours or map contents is
 hard-wired: the only map knowledge is its :class:`Extent` (width and height in cells), which
