@@ -173,10 +173,11 @@ def measure_relay(steps: int, n_states: int) -> float:
 # -- ./run.sh and the headless trainer --------------------------------------------------------
 
 def measure_graph(work: Path, label: str, map_name: str, robots: int, total_steps: int,
-                  max_steps: int, seed: int, record: bool, agent_params: list[str]) -> dict:
+                  max_steps: int, seed: int, record: bool, agent_params: list[str],
+                  root: Path = ROOT) -> dict:
     run_dir = work / label
     episodes = max(robots, total_steps // max_steps)
-    argv = [str(ROOT / 'run.sh'), '--map', map_name, '--robots', str(robots),
+    argv = [str(root / 'run.sh'), '--map', map_name, '--robots', str(robots),
             '--episodes', str(episodes), '--max-episode-steps', str(max_steps),
             '--seed', str(seed), '--run-dir', str(run_dir),
             '--bag-dir', str(work / f'{label}_bags')]
@@ -186,7 +187,7 @@ def measure_graph(work: Path, label: str, map_name: str, robots: int, total_step
                   *agent_params]:
         argv += ['--agent-param', param]
     with open(work / f'{label}.log', 'w') as log:
-        proc = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen(argv, cwd=root, stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)
         try:
             proc.wait(timeout=900)
@@ -382,9 +383,10 @@ def solve_main(args) -> int:
     for seed in args.solve_seeds:
         for map_name in args.solve_maps:
             row = {'map': map_name, 'seed': seed,
-                   'headless': measure_headless_solve(map_name, seed,
-                                                      args.solve_max_episode_steps,
-                                                      args.checkpoint_every)}
+                   'headless': {'episodes': None, 'wall_s': math.nan}
+                   if args.solve_no_headless else
+                   measure_headless_solve(map_name, seed, args.solve_max_episode_steps,
+                                          args.checkpoint_every)}
             print(f'  {map_name} seed {seed} headless: {row["headless"]}', flush=True)
             for root in roots:
                 row[str(root)] = measure_solve(work, root, map_name, seed,
@@ -398,8 +400,9 @@ def solve_main(args) -> int:
     print('|---|---|---|---|---|---|')
     for row in results:
         headless = row['headless']
-        print(f'| {row["map"]} | {row["seed"]} | headless, 1 robot | {headless["episodes"]} | '
-              f'{headless["wall_s"]:.1f} | 1.00 |')
+        if headless['episodes'] is not None:
+            print(f'| {row["map"]} | {row["seed"]} | headless, 1 robot | '
+                  f'{headless["episodes"]} | {headless["wall_s"]:.1f} | 1.00 |')
         for root in roots:
             solved = row[str(root)]['solved']
             if solved is None:
@@ -407,9 +410,9 @@ def solve_main(args) -> int:
                       f'{args.time_cap:.0f} s | | |')
                 continue
             ratio = solved['wall_s'] / headless['wall_s'] if headless['episodes'] else math.nan
+            verdict = '' if math.isnan(ratio) else 'met' if ratio <= 1.5 else 'NOT met'
             print(f'| {row["map"]} | {row["seed"]} | {root} | {solved["episodes"]} | '
-                  f'{solved["wall_s"]:.1f} | {ratio:.2f} {"met" if ratio <= 1.5 else "NOT met"}'
-                  f' |')
+                  f'{solved["wall_s"]:.1f} | {ratio:.2f} {verdict} |')
     return 0
 
 
@@ -427,6 +430,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--recorder-robots', type=int, nargs='*', default=[1, 4],
                         help='robot counts also run with the recorder (default: 1 4)')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--repeat', type=int, default=1,
+                        help='run every ./run.sh configuration this many times, alternating '
+                        'with --compare; the medians count (default: 1)')
+    parser.add_argument('--compare', type=Path, default=None, metavar='ROOT',
+                        help='also run every ./run.sh configuration from this checkout (e.g. '
+                        'the code before a change), right after this one\'s')
     parser.add_argument('--work-dir', type=Path, default=None)
     parser.add_argument('--out', type=Path, default=None, help='write the results as JSON')
     parser.add_argument('--solve', nargs='*', type=Path, default=None, metavar='ROOT',
@@ -437,6 +446,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--solve-maps', nargs='*', default=['map2_easy', 'map3_hard'])
     parser.add_argument('--solve-seeds', type=int, nargs='*', default=[0, 1])
     parser.add_argument('--solve-max-episode-steps', type=int, default=500)
+    parser.add_argument('--solve-no-headless', action='store_true',
+                        help='--solve without the headless trainer\'s runs')
     parser.add_argument('--checkpoint-every', type=int, default=5)
     parser.add_argument('--time-cap', type=float, default=600.0)
     args = parser.parse_args(argv)
@@ -451,10 +462,12 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     print(f'throughput: runs in {work}', flush=True)
     n_states = len(SEED_TASKS.get(args.map, ('a', 'b'))) + 2   # the monitor's table size
-    rows, rates = [], {}
+    rows, rates, samples = [], {}, {}
 
     def add(key: str, label: str, row: dict) -> None:
-        rates[key] = row['steps_per_s']
+        # Repeated configurations (--repeat) report the median of their runs.
+        samples.setdefault(key, []).append(row['steps_per_s'])
+        rates[key] = float(np.median(samples[key]))
         rows.append((label, row))
         print(f'  {label}: {row}', flush=True)
 
@@ -462,33 +475,56 @@ def main(argv: list[str] | None = None) -> int:
         {'steps_per_s': round(measure_relay(args.relay_steps, n_states), 1)})
     common = dict(map_name=args.map, total_steps=args.steps, max_steps=args.max_episode_steps,
                   seed=args.seed)
-    add('nolearn', './run.sh, no learning, no recorder',
-        measure_graph(work, 'nolearn', robots=1, record=False, agent_params=[NO_LEARNING],
-                      **common))
-    for n in args.robots:
-        add(f'learn_{n}', f'./run.sh, learning (defaults), {n} robot(s), no recorder',
-            measure_graph(work, f'learn_{n}', robots=n, record=False, agent_params=[],
-                          **common))
-    for n in args.recorder_robots:
-        add(f'learn_{n}_rec', f'./run.sh, learning (defaults), {n} robot(s), recorder',
-            measure_graph(work, f'learn_{n}_rec', robots=n, record=True, agent_params=[],
-                          **common))
+
+    def graph(key: str, label: str, rep: int, **kwargs) -> None:
+        # The other checkout (--compare) right after this one's, for each configuration.
+        add(key, label, measure_graph(work, f'{key}_r{rep}', **kwargs, **common))
+        if args.compare:
+            add(f'{key}_compare', f'{label} [{args.compare}]',
+                measure_graph(work, f'{key}_compare_r{rep}', root=args.compare, **kwargs,
+                              **common))
+
+    for rep in range(args.repeat):
+        graph('nolearn', './run.sh, no learning, no recorder', rep, robots=1, record=False,
+              agent_params=[NO_LEARNING])
+        for n in args.robots:
+            graph(f'learn_{n}', f'./run.sh, learning (defaults), {n} robot(s), no recorder',
+                  rep, robots=n, record=False, agent_params=[])
+        for n in args.recorder_robots:
+            graph(f'learn_{n}_rec', f'./run.sh, learning (defaults), {n} robot(s), recorder',
+                  rep, robots=n, record=True, agent_params=[])
     add('headless', 'headless trainer, 1 robot, same schedule',
         measure_headless(args.map, args.steps, args.max_episode_steps, args.seed))
 
     print(f'\nmap {args.map}, {args.steps} env steps per run, episodes of '
           f'{args.max_episode_steps} steps, seed {args.seed}\n')
-    print('| what | env steps/s | updates | misaligned |')
+    print('| what | env steps/s (median) | runs | misaligned |')
     print('|---|---|---|---|')
+    labels = {}
     for label, row in rows:
-        print(f'| {label} | {row["steps_per_s"]:.0f} | {row.get("updates", "")} | '
+        key = row.get('label', 'relay' if 'relay' in label else 'headless')
+        key = key.rsplit('_r', 1)[0] if '_r' in key and key.rsplit('_r', 1)[1].isdigit() else key
+        labels.setdefault(key, (label, row))
+    keys = {'relay': 'relay', 'headless, 1 robot': 'headless'}
+    for key, (label, row) in labels.items():
+        rate_key = keys.get(key, key)
+        runs = samples.get(rate_key, [row['steps_per_s']])
+        print(f'| {label} | {np.median(runs):.0f} | {" / ".join(f"{r:.0f}" for r in runs)} | '
               f'{row.get("misaligned", "")} |')
-    print('\n| target | measured | required | |')
-    print('|---|---|---|---|')
     checks = targets(rates)
-    for name, value, required, met in checks:
-        bound = f'<= {required:.2f}' if name.startswith('recorder') else f'>= {required:.2f}'
-        print(f'| {name} | {value:.2f} | {bound} | {"met" if met else "NOT met"} |')
+    tables = [('this checkout', checks)]
+    if args.compare:
+        other = {key[:-len('_compare')]: rate for key, rate in rates.items()
+                 if key.endswith('_compare')}
+        other.update(relay=rates['relay'], headless=rates['headless'])
+        tables.append((str(args.compare), targets(other)))
+    for title, table in tables:
+        print(f'\n| target ({title}) | measured | required | |')
+        print('|---|---|---|---|')
+        for name, value, required, met in table:
+            bound = (f'<= {required:.2f}' if name.startswith('recorder')
+                     else f'>= {required:.2f}')
+            print(f'| {name} | {value:.2f} | {bound} | {"met" if met else "NOT met"} |')
     if args.out:
         args.out.write_text(json.dumps({'rows': [dict(r, label=label) for label, r in rows],
                                         'targets': checks}, indent=2))

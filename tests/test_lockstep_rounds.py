@@ -125,3 +125,41 @@ def test_a_round_stores_without_training_and_learn_runs_the_same_schedule():
         assert agent.learner.updates == reference.updates  # updates per env step unchanged
         assert done == agent.learner.updates - before
     assert agent.learner.updates == ((14 - 4) // 1 + 1) * 2
+
+
+def test_the_map_model_learns_what_the_plain_table_match_learns():
+    from automaton_monitor.task import Task
+    from crm_agent.lookahead import MapModel, symbol_of_table
+    from sapientino_contract.features import Extent, map_state_features, pose_from_features
+
+    task = Task.from_task_string('blue,green')
+    extent = Extent(9, 4, 0.4)
+    decision = np.flatnonzero(~task.is_terminal_state)
+    tables = {event: np.array([[r.u_next, r.reward, r.terminal, r.success]
+                               for r in task.counterfactual(event)], dtype=np.float64)
+              for event in ('', 'blue', 'green')}
+    learner = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=8), seed=0)
+    agent = LockstepAgent(learner, decision, True, 1000, True, 1,
+                          map_model=MapModel(np.zeros((4, 9), dtype=bool)), extent=extent,
+                          task_tables=(task.next_state, task.reward))
+    reference = MapModel(np.zeros((4, 9), dtype=bool))
+    rng = np.random.default_rng(0)
+    x, y = 2.0, 2.0
+    for _ in range(400):   # small moves: most stay in their cell, some cross into the next
+        nx = float(np.clip(x + rng.uniform(-0.4, 0.4), 0, 8))
+        ny = float(np.clip(y + rng.uniform(-0.4, 0.4), 0, 3))
+        table = tables[rng.choice(['', 'blue', 'green'])]
+        before = map_state_features(np.array([x]), np.array([y]), np.array([90.0]),
+                                    np.array([0.1]), extent)[0]
+        after = map_state_features(np.array([nx]), np.array([ny]), np.array([90.0]),
+                                   np.array([0.1]), extent)[0]
+        record = DfaStep(1, 1, 0, int(table[0, 0]), float(table[0, 1]), False, False, table)
+        agent._learn_map(before, after, record)
+        symbol = symbol_of_table(table, task.next_state, task.reward, decision)
+        x0, y0, _, _ = pose_from_features(before, extent)
+        x1, y1, _, _ = pose_from_features(after, extent)
+        reference.observe(x0, y0, x1, y1, symbol)
+        x, y = nx, ny
+    assert (reference.symbols >= 0).sum() > 5
+    np.testing.assert_array_equal(agent.map_model.symbols, reference.symbols)
+    assert len(agent._table_symbols) <= 3

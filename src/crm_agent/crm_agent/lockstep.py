@@ -239,6 +239,7 @@ class LockstepAgent:
         self.map_model = map_model if task_tables is not None and extent is not None else None
         self.extent = extent
         self.task_tables = task_tables
+        self._table_symbols: dict[bytes, int | None] = {}   # _learn_map's lookups
 
     # -- the episode schedule (crm_agent.realtime_learning.EpisodeSchedule) -------------------
 
@@ -367,13 +368,22 @@ class LockstepAgent:
 
     def _learn_map(self, features: np.ndarray, next_features: np.ndarray,
                    record: DfaStep) -> None:
-        next_state, reward = self.task_tables
-        symbol = symbol_of_table(record.table, next_state, reward, self.decision_states)
-        if symbol is None:
+        """Teach the map model what entering a cell gave. Most steps stay in their cell and
+        teach nothing (skipped before reading the table); the symbol of a table is looked up
+        once per distinct table (a few per task), not matched again at every step."""
+        x, y, _, _ = pose_from_features(np.stack([features, next_features]), self.extent)
+        if np.rint(x[0]) == np.rint(x[1]) and np.rint(y[0]) == np.rint(y[1]):
             return
-        x0, y0, _, _ = pose_from_features(features, self.extent)
-        x1, y1, _, _ = pose_from_features(next_features, self.extent)
-        self.map_model.observe(x0, y0, x1, y1, symbol)
+        key = record.table.tobytes()
+        if key not in self._table_symbols:
+            if len(self._table_symbols) >= 4096:   # a monitor with unbounded tables
+                self._table_symbols.clear()
+            next_state, reward = self.task_tables
+            self._table_symbols[key] = symbol_of_table(record.table, next_state, reward,
+                                                       self.decision_states)
+        symbol = self._table_symbols[key]
+        if symbol is not None:
+            self.map_model.observe(x[:1], y[:1], x[1:], y[1:], symbol)
 
     def _finish(self, robot: RobotLockstep) -> dict:
         learner = self.learner
