@@ -17,28 +17,26 @@ publish it best-effort as well as reliable ones; only the newest message counts 
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 
-import numpy as np
 import torch
 
-from crm_agent.agent_options import AgentOptions, ConfigError, dynamics_defaults
-from crm_agent.agent_setup import (agent_summary, build_agent, gamma_warning,
-                                   odometry_from_message, parse_description)
-from crm_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, task_key
-from crm_agent.dqn import DQNConfig
+from crm_agent.agent_options import ConfigError
+from crm_agent.agent_setup import (agent_summary, build_agent, initial_extent,
+                                   odometry_from_message, options_from_parameters)
+from crm_agent.checkpoint import save_checkpoint
+from crm_agent.episode_resets import LockstepResets, RealtimeResets, ResetClients, robot_topic
 from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
-from crm_agent.lookahead import walls_from_occupancy
-from crm_agent.options import parameter_table
-from crm_agent.peer_return import Announcement, PeerReturns, map_key
+from crm_agent.latched_inputs import Heard, LatchedInputs
+from crm_agent.peer_return import Announcement
 from crm_agent.realtime import Drive, EpisodeEnd, LatestOdometry
 from crm_agent.realtime_learning import TickClock
 from crm_agent.reset_gate import PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S, ResetGate
 from crm_agent.run_report import episode_row, evaluation_row_from_greedy
 from crm_agent.twist import action_to_twist
 from sapientino_contract.dfa_step import decode_dfa_step
-from sapientino_contract.features import Extent
 from sapientino_contract.node_main import run_node
 
 from geometry_msgs.msg import Twist
@@ -59,47 +57,24 @@ REALTIME_ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFO
 WARN_PERIOD_S = 5.0
 
 
-def _topic(ns: str, name: str) -> str:
-    return f'{ns.strip("/")}/{name}' if ns.strip('/') else name
+_topic = robot_topic
 
 
 class AgentNode(Node):
-    """Parameters: the fields of :class:`AgentOptions` and of :class:`DQNConfig`."""
+    """Parameters: the fields of :class:`~crm_agent.agent_options.AgentOptions` and of
+    :class:`~crm_agent.dqn.DQNConfig`."""
 
     def __init__(self) -> None:
         super().__init__('agent_node')
-        table = parameter_table(AgentOptions)
-        checkpoint_path = self._declare({'checkpoint': table.pop('checkpoint')})['checkpoint']
-        self.checkpoint = None
-        if checkpoint_path:
-            try:
-                self.checkpoint = load_checkpoint(checkpoint_path)
-            except CheckpointError as error:
-                raise ConfigError(f"parameter 'checkpoint': {error}") from None
-        # The dynamics default to the checkpoint's: a policy drives as it was trained.
-        if self.checkpoint is not None:
-            for name, value in dynamics_defaults(self.checkpoint.dynamics).items():
-                table[name] = (value, table[name][1])
-        values = {**self._declare(table), 'checkpoint': checkpoint_path}
-        dqn = self._declare(parameter_table(DQNConfig))
-        self.o = o = AgentOptions.from_parameters(values)
+        self.o, self.config, self.checkpoint = options_from_parameters(self._declare)
+        o = self.o
         torch.set_num_threads(max(1, o.torch_threads))
-        try:
-            self.config = DQNConfig.from_dict(dqn)
-        except ValueError as error:
-            raise ConfigError(str(error)) from None
         self.robot_names = o.robot_names
-        self.description: dict | None = None
-        self.extent: Extent | None = None
-        if o.map_width and o.map_height:
-            self.extent = Extent(o.map_width, o.map_height, o.v_max)
-        elif self.checkpoint is not None:
-            self.extent = self.checkpoint.extent
-        self.map_walls: np.ndarray | None = None   # from the first robot's map topic
-        self.map_seen = False                      # a map message arrived (usable or not)
+        self.inputs = LatchedInputs(initial_extent(o, self.checkpoint), o.v_max,
+                                    self.config.gamma)   # the task and the map, once heard
         self.map_model = self.learner = self.agent = self.realtime = self.report = None
+        self.resets: LockstepResets | RealtimeResets | None = None   # once built
         self.done, self.exit_code, self.aborted, self.start_env_steps = False, 0, 0, 0
-        self.peers = PeerReturns()        # latched announcements: tells a restarted peer
         self.reset_gate = ResetGate(PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S)
         self._transition_file = None
         self.robots = {name: RobotLockstep(name) for name in self.robot_names}
@@ -133,7 +108,7 @@ class AgentNode(Node):
         self.get_logger().info(
             f'{o.mode} mode, {"lockstep" if o.lockstep else "real-time"}, robots '
             f'{self.robot_names}, CRM {"on" if o.crm else "off"}; waiting for the DFA '
-            f'description{"" if self.extent else " and the map"}')
+            f'description{"" if self.inputs.extent else " and the map"}')
 
     def _declare(self, table: dict) -> dict:
         return {name: self.declare_parameter(name, default, ParameterDescriptor(
@@ -147,48 +122,18 @@ class AgentNode(Node):
     # -- latched inputs and start-up ----------------------------------------------------------
 
     def on_description(self, robot: str, msg: String) -> None:
-        try:
-            description = parse_description(msg.data)
-        except ValueError as error:
-            self._warn(f'{_topic(robot, "dfa/description")}: {error}', error=True)
-            return
-        announcement = self.peers.announced(robot, 'task', task_key(description))
-        if announcement is not Announcement.FIRST:
-            self._peer_announced(robot, 'dfa/description', 'monitor', 'another task',
-                                 announcement)
-            return
-        if self.description is None:
-            self.description = description
-            warning = gamma_warning(description, self.config.gamma)
-            if warning:
-                self.get_logger().warning(warning)
-        elif task_key(description) != task_key(self.description):
-            self._warn(f'{_topic(robot, "dfa/description")} describes a different task than '
-                       f'the first robot: ignored (all robots must share one task)', error=True)
+        self._heard(robot, 'dfa/description', 'monitor', 'another task',
+                    self.inputs.on_description(robot, msg.data))
 
     def on_map(self, robot: str, msg: OccupancyGrid) -> None:
-        try:
-            extent = Extent(int(msg.info.width), int(msg.info.height), self.o.v_max)
-        except ValueError as error:
-            self._warn(f'{_topic(robot, "map")}: {error}', error=True)
-            return
-        announcement = self.peers.announced(robot, 'map', map_key(
-            extent.width, extent.height, np.asarray(msg.data, dtype=np.int8).tobytes()))
-        if announcement is not Announcement.FIRST:
-            self._peer_announced(robot, 'map', 'simulator', 'another map', announcement)
-            return
-        if abs(msg.info.resolution - 1.0) > 1e-9:
-            self._warn(f'{_topic(robot, "map")} resolution is {msg.info.resolution} m; features '
-                       f'assume 1 m cells')
-        self.map_seen = True
-        if self.map_walls is None and len(msg.data) == extent.width * extent.height:
-            self.map_walls = walls_from_occupancy(extent.width, extent.height, msg.data)
-        if self.extent is None:
-            self.extent = extent
-        elif (extent.width, extent.height) != (self.extent.width, self.extent.height):
-            self._warn(f'{_topic(robot, "map")} is {extent.width} x {extent.height} cells, the '
-                       f'agent uses {self.extent.width} x {self.extent.height} (checkpoint or '
-                       f'parameters)')
+        self._heard(robot, 'map', 'simulator', 'another map', self.inputs.on_map(
+            robot, msg.info.width, msg.info.height, msg.info.resolution, msg.data))
+
+    def _heard(self, robot: str, topic: str, peer: str, what: str, heard: Heard) -> None:
+        for level, text in heard.notes:
+            self._warn(text, error=level == 'error')
+        if heard.announcement is not None:
+            self._peer_announced(robot, topic, peer, what, heard.announcement)
 
     def _peer_announced(self, robot: str, topic: str, peer: str, what: str,
                         announcement: Announcement) -> None:
@@ -219,7 +164,8 @@ class AgentNode(Node):
         in the monitor) and the monitor's latched ``dfa/state``: once that old value is in, the
         state published after the reset is the only newer one.
         """
-        if self.agent is not None or self.done or self.description is None or not self.extent:
+        inputs = self.inputs
+        if self.agent is not None or self.done or inputs.description is None or not inputs.extent:
             return
         missing = []
         for name in self.robot_names:
@@ -231,7 +177,7 @@ class AgentNode(Node):
                 missing.append(f'topic {_topic(name, "dfa/state")}')
             # The walls of the map the robot is really on, when a map publisher exists (a
             # checkpoint's map model must not win because it was there first).
-            if not self.map_seen and self.count_publishers(_topic(name, 'map')) > 0:
+            if not inputs.map_seen and self.count_publishers(_topic(name, 'map')) > 0:
                 missing.append(f'topic {_topic(name, "map")}')
         if missing:
             self.get_logger().info(f'waiting for {", ".join(missing)}',
@@ -250,12 +196,14 @@ class AgentNode(Node):
         else:
             for name in self.robot_names:
                 self.realtime.on_dfa_state(name, self.latest_dfa_state[name])
-                self._realtime_begin(name)
+                self.resets.begin(name, self.o.episode_reset)
+            self.done = self.done or self.realtime.done
             self.control_timer = self.create_timer(self.o.control_period, self.on_control)
 
     def _build(self) -> None:
-        run = build_agent(self.o, self.config, self.description, self.extent, self.checkpoint,
-                          self.map_walls, self.latest_odometry)
+        inputs = self.inputs
+        run = build_agent(self.o, self.config, inputs.description, inputs.extent, self.checkpoint,
+                          inputs.map_walls, self.latest_odometry)
         for level, text in run.notes:
             {'info': self.get_logger().info, 'warning': self.get_logger().warning,
              'error': self.get_logger().error}[level](text)
@@ -263,6 +211,13 @@ class AgentNode(Node):
         self.agent, self.realtime = run.lockstep, run.realtime
         self._transition_file = run.transition_file
         self.start_env_steps = self.learner.env_steps
+        clients = ResetClients(self.dfa_reset_clients, self.reset_clients, Trigger.Request)
+        warn = functools.partial(self._warn, error=True)
+        if self.o.lockstep:
+            self.resets = LockstepResets(self.robots, self.reset_gate, clients, self.progress_at,
+                                         warn, self._advance)
+        else:
+            self.resets = RealtimeResets(self.realtime, clients, warn)
 
     # -- lockstep episodes --------------------------------------------------------------------
 
@@ -274,60 +229,11 @@ class AgentNode(Node):
                                               for r in self.robots.values()):
                 self.done = True
             return
-        self._reset(name, greedy)
-
-    def _reset(self, name: str, greedy: bool) -> None:
-        self.robots[name].begin_reset(greedy)
-        self.progress_at[name] = time.monotonic()
-        self._send_reset(name)
-
-    def _send_reset(self, name: str) -> None:
-        ready = (self.dfa_reset_clients[name].service_is_ready()
-                 and self.reset_clients[name].service_is_ready())
-        if not self.reset_gate.may_reset(name, time.monotonic(), ready):
-            return   # crm_agent.reset_gate: the watchdog asks again
-        generation = self.robots[name].reset_generation
-        self.dfa_reset_clients[name].call_async(Trigger.Request()).add_done_callback(
-            lambda f, n=name: self.on_dfa_reset(n, f, generation))
-
-    def on_dfa_reset(self, name: str, future, generation: int) -> None:
-        robot = self.robots[name]
-        if generation != robot.reset_generation:
-            return   # the answer to a reset that was superseded (a peer restarted)
-        try:
-            episode = int(json.loads(future.result().message)['episode'])
-        except Exception as error:  # a bad response must not kill the node
-            self._warn(f'{_topic(name, "dfa/reset")}: unusable response ({error}); retrying',
-                       error=True)
-            self._reset(name, robot.greedy)
-            return
-        held_until = self.reset_gate.monitor_answered(name, episode, generation,
-                                                      time.monotonic())
-        if held_until is not None:   # after a step timeout: drain (crm_agent.reset_gate)
-            self.progress_at[name] = held_until
-            return
-        self._send_sim_reset(name, episode, generation)
-
-    def _send_sim_reset(self, name: str, episode: int, generation: int) -> None:
-        self.robots[name].monitor_reset_done(episode)
-        self.reset_clients[name].call_async(Trigger.Request()).add_done_callback(
-            lambda f, n=name: self.on_sim_reset(n, f, generation))
-
-    def on_sim_reset(self, name: str, future, generation: int) -> None:
-        if generation != self.robots[name].reset_generation:
-            return
-        try:
-            future.result()
-        except Exception as error:
-            self._warn(f'{_topic(name, "reset")} failed ({error}); retrying', error=True)
-            self._reset(name, self.robots[name].greedy)
-            return
-        self.robots[name].sim_reset_done()
-        self._advance(name)
+        self.resets.start(name, greedy)
 
     def on_odom(self, name: str, msg: OdometryMsg) -> None:
         try:
-            odometry = odometry_from_message(msg, self.extent)
+            odometry = odometry_from_message(msg, self.inputs.extent)
         except ValueError as error:
             self._warn(f'{_topic(name, "odom")}: message dropped ({error})')
             return
@@ -422,14 +328,7 @@ class AgentNode(Node):
         if self.agent is None or not self.o.lockstep:
             return
         now = time.monotonic()
-        generations = {name: r.reset_generation for name, r in self.robots.items()}
-        for name, held in self.reset_gate.due_sim_resets(now, generations):
-            self._send_sim_reset(name, held.episode, held.generation)
-        for name in list(self.reset_gate.waiting):
-            if self.robots[name].phase == Phase.RESETTING_MONITOR:
-                self._send_reset(name)
-            else:
-                self.reset_gate.waiting.discard(name)
+        self.resets.poll(now)
         for name, robot in self.robots.items():
             if robot.phase in (Phase.IDLE, Phase.OVER):
                 continue
@@ -484,7 +383,7 @@ class AgentNode(Node):
                 f'robot {name!r}: episode over; holding still until '
                 f'{self.resume_services[name].srv_name} is called (std_srvs/Trigger)')
         elif then in ('reset', 'continue'):
-            self._realtime_reset(name, move=then == 'reset')
+            self.resets.start(name, move=then == 'reset')
         self.done = self.done or self.realtime.done
 
     def on_resume(self, name: str, response: Trigger.Response) -> Trigger.Response:
@@ -493,51 +392,10 @@ class AgentNode(Node):
             response.success = False
             response.message = f'robot {name!r} is not holding between episodes'
             return response
-        self._realtime_reset(name, move=False)
+        self.resets.start(name, move=False)
         response.success, response.message = True, f'robot {name!r}: next episode started'
         self.done = self.done or self.realtime.done
         return response
-
-    def _realtime_begin(self, name: str) -> None:
-        """Start a real-time episode: a new task episode in the monitor (``dfa/reset``), then
-        the robot's ``reset`` if it offers one (and ``episode_reset`` is not ``continue`` or
-        ``hold``); the robot holds still until both answered.
-
-        The first episode of a run resets the monitor too: a robot that cannot reset is put
-        back by hand, and the monitor may still hold the last run's goal state."""
-        if self.realtime.begin(name):
-            self._realtime_reset(name, move=self.o.episode_reset in ('auto', 'service'))
-        self.done = self.done or self.realtime.done
-
-    def _realtime_reset(self, name: str, move: bool = True) -> None:
-        """``dfa/reset``, then (``move`` and the robot offers it) the robot's ``reset``."""
-        def retry(service: str, why: str) -> None:
-            self._warn(f'{_topic(name, service)} failed ({why}); retrying', error=True)
-            self._realtime_reset(name, move)
-
-        def after_robot_reset(future) -> None:
-            why = _trigger_problem(future)
-            if why:
-                return retry('reset', why)
-            self.realtime.robot_reset_done(name, moved=True)
-
-        def after_dfa_reset(future) -> None:
-            why = _trigger_problem(future)
-            if why:
-                return retry('dfa/reset', why)
-            try:
-                episode = int(json.loads(future.result().message)['episode'])
-            except Exception:  # a monitor that does not number its episodes
-                episode = None
-            self.realtime.monitor_reset_done(name, episode)
-            if move and self.reset_clients[name].service_is_ready():
-                self.reset_clients[name].call_async(Trigger.Request()).add_done_callback(
-                    after_robot_reset)
-            else:  # a robot that cannot reset: the episode starts where it stands
-                self.realtime.robot_reset_done(name, moved=False)
-
-        self.dfa_reset_clients[name].call_async(Trigger.Request()).add_done_callback(
-            after_dfa_reset)
 
     # -- the end ------------------------------------------------------------------------------
 
@@ -545,12 +403,11 @@ class AgentNode(Node):
         if self.learner is None or not self.o.run_dir or not self.o.train:
             return None
         return save_checkpoint(
-            self.report.run_dir / 'checkpoints' / 'last.pt', self.learner, self.description,
-            self.extent, metadata={'source': 'agent_node', 'crm': self.o.crm,
-                                   'robots': self.robot_names,
-                                   'episodes': self.learner.episodes,
-                                   'schedule': self.agent.schedule_state() if self.agent
-                                   else None},
+            self.report.run_dir / 'checkpoints' / 'last.pt', self.learner,
+            self.inputs.description, self.inputs.extent,
+            metadata={'source': 'agent_node', 'crm': self.o.crm, 'robots': self.robot_names,
+                      'episodes': self.learner.episodes,
+                      'schedule': self.agent.schedule_state() if self.agent else None},
             include_buffer=self.o.save_buffer, map_model=self.map_model,
             dynamics=self.o.dynamics)
 
@@ -561,8 +418,8 @@ class AgentNode(Node):
             path = self.checkpoint.path
         episodes = self.finished_train if self.o.train else len(self.report.greedy_rows)
         misaligned = self.agent.misaligned if self.o.lockstep else self.realtime.misaligned
-        summary = agent_summary(self.o, self.report, self.learner, self.description, episodes,
-                                misaligned, self.aborted, self.agent.peer_restarts,
+        summary = agent_summary(self.o, self.report, self.learner, self.inputs.description,
+                                episodes, misaligned, self.aborted, self.agent.peer_restarts,
                                 self.start_env_steps, interrupted, path)
         if not self.o.lockstep:
             summary['control'] = self.clock.summary()
@@ -572,17 +429,6 @@ class AgentNode(Node):
             self._transition_file = None
         self.report.finish(summary, f'agent_node {self.o.mode}: {summary["task"]}')
         return summary
-
-
-def _trigger_problem(future) -> str | None:
-    """Why a std_srvs/Trigger call failed, or None when it succeeded."""
-    try:
-        response = future.result()
-    except Exception as error:  # a failed call must not kill the node
-        return repr(error)
-    if response is None:
-        return 'no response'
-    return None if response.success else f'success false: {response.message[:80]!r}'
 
 
 def _spin(node: AgentNode, stop_requested) -> None:

@@ -1,5 +1,7 @@
 """What ``agent_node`` decides at start-up, once the task and the map are known (no ROS here).
 
+* the options: :func:`options_from_parameters` (the checkpoint first: the dynamics default to
+  the one it was trained with), the map extent known before any map (:func:`initial_extent`);
 * the task: :func:`parse_description` checks the monitor's ``dfa/description``
   (:func:`crm_agent.checkpoint.task_key` is what must agree between robots and with a
   checkpoint);
@@ -16,23 +18,61 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import NamedTuple, TextIO
+from typing import Callable, NamedTuple, TextIO
 
 import numpy as np
 
 from automaton_monitor.task import Task
-from crm_agent.agent_options import AgentOptions, ConfigError
-from crm_agent.checkpoint import Checkpoint, state_digest, task_key
+from crm_agent.agent_options import AgentOptions, ConfigError, dynamics_defaults
+from crm_agent.checkpoint import (Checkpoint, CheckpointError, load_checkpoint, state_digest,
+                                  task_key)
 from crm_agent.crm import decision_states
 from crm_agent.dqn import DQNConfig
 from crm_agent.learner import Learner
 from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
 from crm_agent.lookahead import UNSEEN, MapModel, attach_lookahead
+from crm_agent.options import parameter_table
 from crm_agent.realtime import LatestOdometry, RealtimeAgent, RealtimeLearning
 from crm_agent.return_bounds import describe as describe_bounds, return_bounds
 from crm_agent.run_log import append_csv, drop_rows_after
 from crm_agent.run_report import RunReport
 from sapientino_contract.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
+
+
+def options_from_parameters(declare: Callable[[dict], dict]
+                            ) -> tuple[AgentOptions, DQNConfig, Checkpoint | None]:
+    """The node's options, learner configuration and checkpoint (None: none given).
+
+    ``declare(table)`` declares the parameters ``name -> (default, description)`` and returns
+    their values (the node's ROS parameters). ``checkpoint`` is declared first: the dynamics
+    parameters default to the checkpoint's, so a policy drives as it was trained. Raises
+    :class:`ConfigError` naming the parameter.
+    """
+    table = parameter_table(AgentOptions)
+    checkpoint_path = declare({'checkpoint': table.pop('checkpoint')})['checkpoint']
+    checkpoint = None
+    if checkpoint_path:
+        try:
+            checkpoint = load_checkpoint(checkpoint_path)
+        except CheckpointError as error:
+            raise ConfigError(f"parameter 'checkpoint': {error}") from None
+        for name, value in dynamics_defaults(checkpoint.dynamics).items():
+            table[name] = (value, table[name][1])
+    values = {**declare(table), 'checkpoint': checkpoint_path}
+    dqn = declare(parameter_table(DQNConfig))
+    options = AgentOptions.from_parameters(values)
+    try:
+        config = DQNConfig.from_dict(dqn)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    return options, config, checkpoint
+
+
+def initial_extent(options: AgentOptions, checkpoint: Checkpoint | None) -> Extent | None:
+    """The map extent before any map arrives: the parameters', else the checkpoint's."""
+    if options.map_width and options.map_height:
+        return Extent(options.map_width, options.map_height, options.v_max)
+    return checkpoint.extent if checkpoint is not None else None
 
 
 def parse_description(text: str) -> dict:
