@@ -10,6 +10,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>sapientino_contract</exec_depend>
   <exec_depend>automaton_monitor</exec_depend>
   <exec_depend>sapientino_bag</exec_depend>
   <!-- foxglove-sdk from pip (requirements.txt); there is no rosdep key for it -->

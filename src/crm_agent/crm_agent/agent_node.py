@@ -10,7 +10,8 @@ outputs: docs/crm_agent.md.
 Per robot namespace ``ns`` (parameter ``robots``; ``''`` = the node's own namespace) it
 subscribes ``ns/odom``, ``ns/dfa/step``, ``ns/dfa/description`` (latched), ``ns/dfa/state``
 (latched, real-time mode) and ``ns/map`` (latched OccupancyGrid, for the extent), publishes
-``ns/cmd_vel`` and calls ``ns/dfa/reset`` and ``ns/reset`` (std_srvs/Trigger). ``ns/odom`` is
+``ns/cmd_vel`` (and ``ns/agent/q_values`` while subscribed, :mod:`crm_agent.q_value_publisher`)
+and calls ``ns/dfa/reset`` and ``ns/reset`` (std_srvs/Trigger). ``ns/odom`` is
 reliable in lockstep (every step counts) and best-effort in real-time mode (matches robots that
 publish it best-effort as well as reliable ones; only the newest message counts there).
 """
@@ -33,6 +34,7 @@ from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
 from crm_agent.lookahead import walls_from_occupancy
 from crm_agent.options import parameter_table
 from crm_agent.peer_return import Announcement, PeerReturns, map_key
+from crm_agent.q_value_publisher import QValuePublisher
 from crm_agent.realtime import Drive, EpisodeEnd, LatestOdometry
 from crm_agent.realtime_learning import TickClock
 from crm_agent.reset_gate import PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S, ResetGate
@@ -111,6 +113,7 @@ class AgentNode(Node):
         self.latest_odometry = {name: LatestOdometry() for name in self.robot_names}
         odom_qos = STEP_QOS if o.lockstep else REALTIME_ODOM_QOS
         self.subscriptions_ = []
+        self.q_values = QValuePublisher(self, self.robot_names, _topic, o.q_values)
         for name in self.robot_names:
             self.cmd_pubs[name] = self.create_publisher(Twist, _topic(name, 'cmd_vel'), STEP_QOS)
             self.reset_clients[name] = self.create_client(Trigger, _topic(name, 'reset'))
@@ -385,6 +388,19 @@ class AgentNode(Node):
         msg = Twist()
         msg.linear.x, msg.angular.z = twist.linear_x, twist.angular_z
         self.cmd_pubs[name].publish(msg)
+        if self.q_values.watched(name):
+            self._publish_q_values(name, action)
+
+    def _publish_q_values(self, name: str, action: int) -> None:
+        """The values ``action`` was chosen from (:mod:`crm_agent.q_value_publisher`)."""
+        if self.o.lockstep:
+            robot = self.robots[name]
+            features, u = robot.last_odometry.features, robot.dfa_state
+        else:
+            robot = self.realtime.robots[name]
+            features, u, _ = robot.last
+        self.q_values.publish(name, self.learner, features, u, action,
+                              robot.greedy or not self.o.train)
 
     def _episode_over(self, row: dict) -> None:
         report, learner = self.report, self.learner

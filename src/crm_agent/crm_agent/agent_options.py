@@ -86,6 +86,9 @@ class AgentOptions(RunOptions):
     """real-time mode, after an episode: service (the robot's reset), hold (zero Twist until
     the agent's resume service is called), continue (from where it stands); auto: service if
     the robot offers one, else continue"""
+    q_values: bool = True
+    """publish ns/agent/q_values: the Q-values of each state acted in and the action
+    (computed only while the topic has a subscriber, e.g. the viewer)"""
     learn_fraction: float = 0.5
     """real-time training: share of the control period gradient steps may use after the
     command went out (0 < f <= 1; what does not fit is done in later periods)"""

@@ -10,7 +10,8 @@ node turn into Foxglove messages.
   ``dfa/description``.
 - **action**: the discrete action a ``cmd_vel`` Twist stands for, decoded against the last
   odometry speed (the inverse of the agent's action-to-Twist conversion, docs/interfaces.md).
-  The agent publishes no Q-values, so the viewer shows the action taken, not the greedy one.
+- **Q-values**: the agent's ``agent/q_values`` (:mod:`sapientino_contract.q_values`): the value
+  of each action in the state it acted in, the action sent and the highest-valued one.
 - **success rate**: episodes that ended (goal, failure, or a new episode without a terminal
   step: the time limit), counted since the viewer started watching this robot; also over the
   last ``window`` episodes.
@@ -22,10 +23,9 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from automaton_monitor.monitor import StepRecord
+from sapientino_contract.q_values import ACTION_NAMES, QValues
 
 from sapientino_viewer.dfa_graph import DfaGraph, dfa_graph
-
-ACTION_NAMES = ('LEFT', 'FORWARD', 'RIGHT', 'BACKWARD', 'NOP')
 #: Speeds closer than this count as equal (the agent rounds nothing; odometry is float64).
 SPEED_TOLERANCE = 1e-6
 
@@ -98,6 +98,7 @@ class RobotView:
         self.step: int | None = None
         self.v_last = 0.0
         self.action: dict | None = None
+        self.q_values: dict | None = None
         self.outcomes = EpisodeOutcomes(window=window)
         self.changed: set[str] = set()     # which derived channels have news
 
@@ -134,8 +135,17 @@ class RobotView:
         v_last = self.v_last if v_last is None else v_last
         self.action = {'action': action_from_twist(linear_x, angular_z, v_last),
                        'linear_x': linear_x, 'angular_z': angular_z, 'v_last': v_last,
-                       'q_values_available': False}
+                       'q_values_available': self.q_values is not None}
         self.changed.add('action')
+
+    def on_q_values(self, q: QValues) -> None:
+        """The agent's values of the state it acted in: one number per action name (a Plot
+        panel reads ``.LEFT`` ...), the action sent, the highest-valued one."""
+        self.q_values = {**{name: float(v) for name, v in zip(ACTION_NAMES, q.values)},
+                         'action': ACTION_NAMES[q.action], 'best': ACTION_NAMES[q.best],
+                         'explored': q.explored, 'greedy': q.greedy, 'dfa_state': q.dfa_state,
+                         'action_index': q.action}
+        self.changed.add('q_values')
 
     def dfa_summary(self) -> dict:
         """The current DFA state in words, for a Raw Messages or Plot panel."""

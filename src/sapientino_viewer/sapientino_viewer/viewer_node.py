@@ -10,8 +10,10 @@ takes them (:class:`sapientino_bag.recorder_node.TakenInBatches`).
 
 Derived channels per robot namespace ``NS`` (one with a ``NS/dfa/step`` topic), from
 :mod:`sapientino_viewer.robot_view`: ``NS/viewer/trail`` and ``NS/viewer/dfa_graph``
-(foxglove.SceneUpdate, 3D panel), ``NS/viewer/dfa``, ``NS/viewer/action`` and
-``NS/viewer/success_rate`` (JSON).
+(foxglove.SceneUpdate, 3D panel), ``NS/viewer/dfa``, ``NS/viewer/action``,
+``NS/viewer/q_values`` (from the agent's ``NS/agent/q_values``) and ``NS/viewer/success_rate``
+(JSON). A derived channel subscribes to the ROS topics it is made of only
+(:data:`DERIVED_INPUTS`) while a client watches it.
 
 Parameters: ``host`` (default 127.0.0.1: an open port on a robot's network is a door),
 ``port`` (8765; 0 picks a free one), ``allow_client_publish`` (false: clients cannot publish to
@@ -41,6 +43,7 @@ from sapientino_bag.qos_profile import adapt_request_to_offers
 from sapientino_bag.recorder_node import (TakenInBatches, message_type, qos_from_rclpy,
                                           qos_to_rclpy, take_pending)
 from sapientino_bag.topic_selection import TopicSelection
+from sapientino_contract.q_values import ACTION_NAMES, decode_q_values
 from sapientino_viewer.client_events import (ClientAdvertise, ClientData, ClientEvents,
                                              ClientUnadvertise)
 from sapientino_viewer.robot_view import RobotView
@@ -52,7 +55,17 @@ REMOVE_AFTER = 3
 #: The inputs of the derived channels, relative to a robot's namespace, and their types.
 ROBOT_INPUTS = {'odom': 'nav_msgs/msg/Odometry', 'dfa/step': 'std_msgs/msg/Float64MultiArray',
                 'dfa/description': 'std_msgs/msg/String', 'dfa/state': 'std_msgs/msg/Int32',
-                'cmd_vel': 'geometry_msgs/msg/Twist'}
+                'cmd_vel': 'geometry_msgs/msg/Twist',
+                'agent/q_values': 'std_msgs/msg/Float32MultiArray'}
+#: The inputs each derived channel is made of.
+DERIVED_INPUTS = {'trail': ('odom', 'dfa/step'),
+                  'dfa_graph': ('dfa/description', 'dfa/state', 'dfa/step'),
+                  'dfa': ('dfa/description', 'dfa/state', 'dfa/step'),
+                  'action': ('cmd_vel', 'odom'),
+                  'q_values': ('agent/q_values',),
+                  'success_rate': ('dfa/step',)}
+#: Inputs of which only the latest message of a batch counts (decoded once per batch).
+LATEST_ONLY = ('cmd_vel', 'agent/q_values')
 #: Python classes of the derived inputs (looked up once: an import per message costs).
 INPUT_CLASSES = {name: message_type(type_name) for name, type_name in ROBOT_INPUTS.items()}
 JSON_SCHEMAS = {
@@ -64,6 +77,11 @@ JSON_SCHEMAS = {
         'action': {'type': 'string'}, 'linear_x': {'type': 'number'},
         'angular_z': {'type': 'number'}, 'v_last': {'type': 'number'},
         'q_values_available': {'type': 'boolean'}}},
+    'q_values': {'type': 'object', 'properties': {
+        **{name: {'type': 'number'} for name in ACTION_NAMES},
+        'action': {'type': 'string'}, 'best': {'type': 'string'},
+        'explored': {'type': 'boolean'}, 'greedy': {'type': 'boolean'},
+        'dfa_state': {'type': 'integer'}, 'action_index': {'type': 'integer'}}},
     'success_rate': {'type': 'object', 'properties': {
         'episode': {'type': 'integer'}, 'episodes_ended': {'type': 'integer'},
         'successes': {'type': 'integer'}, 'failures': {'type': 'integer'},
@@ -91,8 +109,12 @@ class RobotChannels:
     json: dict[str, foxglove.Channel]
     inputs: dict[str, str] = field(default_factory=dict)     # absolute topic -> relative name
 
-    def watched(self) -> bool:
-        return any(c.has_sinks() for c in (*self.scenes.values(), *self.json.values()))
+    def watched_inputs(self) -> set[str]:
+        """The absolute topics the channels a client watches are made of."""
+        names = {name for channels in (self.scenes, self.json)
+                 for channel_name, channel in channels.items() if channel.has_sinks()
+                 for name in DERIVED_INPUTS[channel_name]}
+        return {topic for topic, name in self.inputs.items() if name in names}
 
 
 def robot_namespace(topic: str) -> str | None:
@@ -211,7 +233,7 @@ class ViewerNode(Node):
         self.robots[namespace] = RobotChannels(RobotView(namespace, self.trail_length), scenes,
                                                channels, inputs)
         self.get_logger().info(f'robot {namespace or "/"}: derived channels '
-                               f'{namespace}/viewer/{{trail,dfa_graph,dfa,action,success_rate}}')
+                               f'{namespace}/viewer/{{{",".join(DERIVED_INPUTS)}}}')
 
     def on_client_request(self) -> None:
         if self.events.subscriptions_changed.is_set():
@@ -221,7 +243,7 @@ class ViewerNode(Node):
     def update_subscriptions(self) -> None:
         """Subscribe to what a client (directly or through a derived channel) watches only."""
         self.events.subscriptions_changed.clear()
-        needed = {t for robot in self.robots.values() if robot.watched() for t in robot.inputs}
+        needed = {t for robot in self.robots.values() for t in robot.watched_inputs()}
         for topic, forwarded in self.topics.items():
             wanted = forwarded.channel.has_sinks() or topic in needed
             if wanted and forwarded.subscription is None:
@@ -253,8 +275,8 @@ class ViewerNode(Node):
         """Forward what arrived since the last take; feed the derived channels of the robots
         someone watches. Raw forwarding keeps each topic's order (with its receive time);
         derived inputs are taken in order of reception across topics."""
-        watched = {topic: robot for robot in self.robots.values() if robot.watched()
-                   for topic in robot.inputs}
+        watched = {topic: robot for robot in self.robots.values()
+                   for topic in robot.watched_inputs()}
         inputs = []
         for forwarded in self.topics.values():
             if forwarded.subscription is None:
@@ -272,22 +294,21 @@ class ViewerNode(Node):
                 if robot is not None:
                     inputs.append((log_time, robot, robot.inputs[forwarded.name], data))
         inputs.sort(key=lambda item: item[0])
-        last_command = {}
+        latest = {}
         for _, robot, name, data in inputs:
-            if name == 'cmd_vel':   # only the latest action is shown: decode that one only
-                last_command[robot.view.namespace] = (robot.view, data, robot.view.v_last)
+            if name in LATEST_ONLY:   # only the latest is shown: decode that one only
+                latest[robot.view.namespace, name] = (robot.view, data, robot.view.v_last)
             else:
                 self.derive(robot.view, name, data)
-        for view, data, v_last in last_command.values():
-            msg = deserialize_message(data, INPUT_CLASSES['cmd_vel'])
-            view.on_cmd_vel(msg.linear.x, msg.angular.z, v_last)
+        for (_, name), (view, data, v_last) in latest.items():
+            self.derive(view, name, data, v_last)
         now = time.time_ns()
         if now - self.last_derived_ns >= self.derived_period_ns:
             self.last_derived_ns = now
             for robot in self.robots.values():
                 self.publish_derived(robot, now)
 
-    def derive(self, view: RobotView, name: str, data: bytes) -> None:
+    def derive(self, view: RobotView, name: str, data: bytes, v_last: float = 0.0) -> None:
         try:
             msg = deserialize_message(data, INPUT_CLASSES[name])
             if name == 'odom':
@@ -299,6 +320,10 @@ class ViewerNode(Node):
                 view.on_description(json.loads(msg.data))
             elif name == 'dfa/state':
                 view.on_dfa_state(int(msg.data))
+            elif name == 'cmd_vel':
+                view.on_cmd_vel(msg.linear.x, msg.angular.z, v_last)
+            elif name == 'agent/q_values':
+                view.on_q_values(decode_q_values(msg.data, int(msg.layout.data_offset)))
         except (ValueError, KeyError, TypeError) as exc:
             self.get_logger().warn(f'{view.namespace}/{name}: cannot derive from it: {exc}',
                                    throttle_duration_sec=5.0)
@@ -315,6 +340,8 @@ class ViewerNode(Node):
             robot.json['dfa'].log(view.dfa_summary(), log_time=now)
         if 'action' in changed and view.action is not None:
             robot.json['action'].log(view.action, log_time=now)
+        if 'q_values' in changed and view.q_values is not None:
+            robot.json['q_values'].log(view.q_values, log_time=now)
         if 'success_rate' in changed:
             robot.json['success_rate'].log(view.outcomes.summary(), log_time=now)
 
