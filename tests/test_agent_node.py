@@ -289,3 +289,49 @@ def test_a_lookahead_checkpoint_takes_the_same_greedy_path_through_the_graph(ros
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['greedy_success_rate'] == 1.0
     assert summary['mean_greedy_steps'] == fixed.fixed_start_length
+
+
+def test_eval_agent_publishes_the_q_values_of_each_state_it_acts_in(ros_graph, tmp_path):
+    """A real agent_node over DDS: ``agent/q_values`` carries the checkpoint's Q-values of the
+    odometry and DFA state each action was chosen in, and the action sent is their argmax
+    (greedy, no lookahead); ``q_values:=false`` creates no such topic."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float32MultiArray
+
+    from crm_agent.checkpoint import load_checkpoint
+    from sapientino_contract.q_values import decode_q_values
+    from sapientino_train.headless_trainer import TrainerOptions, train
+
+    result = train(TrainerOptions(map='map2_easy', episodes=3, robots=2, max_episode_steps=30,
+                                  eval_every=0, eval_starts=4, run_dir=str(tmp_path / 'h'),
+                                  tensorboard=False, quiet=True),
+                   DQNConfig(hidden=16, learning_starts=10, batch_size=16, lookahead=0))
+    learner = load_checkpoint(result.last_checkpoint)
+    g = ros_graph
+    _, odoms = _graph_with_recorders(g, {'map': 'map2_easy'})
+    q_messages = g.collect(Float32MultiArray, 'agent/q_values',
+                           QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    silent = _start_agent(g, tmp_path, name='agent_silent', robots=['ghost'], q_values=False,
+                          run_dir=str(tmp_path / 'silent'))
+    agent = _start_agent(g, tmp_path, mode='eval', checkpoint=result.last_checkpoint,
+                         episodes=2, max_episode_steps=40, record_transitions=False,
+                         lookahead=0)
+    assert _wait_exit(g, agent) == 0, agent.log_path.read_text(errors='replace')
+    g.spin_until(lambda: len(q_messages) >= 40, what='the Q-values of 40 actions')
+    assert silent.alive() and g.node.count_publishers('ghost/cmd_vel') == 1
+    assert g.node.count_publishers('ghost/agent/q_values') == 0
+
+    decoded = [decode_q_values(m.data, m.layout.data_offset) for m in q_messages]
+    assert all(q.greedy and q.action == q.best for q in decoded)
+    assert [d.label for d in q_messages[0].layout.dim] == ['action']
+    # Every message is the checkpoint's values of one odometry in order (the agent acts on
+    # every odometry of an episode but its last).
+    net = learner.learner
+    remaining = iter([features_of(m, learner.extent) for m in odoms])
+    for q in decoded:
+        for features in remaining:
+            expected = net.policy_values(features[None], np.array([q.dfa_state]))[0]
+            if np.allclose(q.values, expected, rtol=1e-5, atol=1e-5):
+                break
+        else:
+            raise AssertionError(f'no odometry in order has the values {q.values}')

@@ -303,6 +303,8 @@ def test_foxglove_layout_shows_the_map_odometry_and_plots():
     assert plotted == {'/odom.twist.twist.linear.x', '/dfa/state.data', '/dfa/reward.data',
                        # the live viewer's derived channel (sapientino_viewer)
                        '/viewer/success_rate.recent_success_rate',
-                       '/viewer/success_rate.success_rate'}
+                       '/viewer/success_rate.success_rate',
+                       *(f'/viewer/q_values.{name}'
+                         for name in ('LEFT', 'FORWARD', 'RIGHT', 'BACKWARD', 'NOP'))}
     text = json.dumps(layout['layout'])
     assert all(panel_id in text for panel_id in panels)        # every panel is placed

@@ -1,11 +1,14 @@
 """The viewer's ROS-free core: DFA graph layout, success counting, action decoding, scenes."""
 
+import re
+
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 from automaton_monitor.monitor import StepRecord
 from automaton_monitor.task import StepResult, Task
 from crm_agent.twist import Action, action_to_twist
+from sapientino_contract.q_values import decode_q_values, encode_q_values
 from sapientino_viewer.dfa_graph import SPACING, dfa_graph
 from sapientino_viewer.robot_view import ACTION_NAMES, RobotView, action_from_twist
 from sapientino_viewer.scene import dfa_scene, trail_scene
@@ -111,3 +114,31 @@ def test_scenes_mark_the_current_state_and_carry_the_trail():
     assert any(t.text == 'task: blue,green' for t in entity.texts)
     trail = decoded(trail_scene([(0.0, 1.0), (2.0, 3.0)], time_ns=7)).entities[0]
     assert [(p.x, p.y) for p in trail.lines[0].points] == [(0.0, 1.0), (2.0, 3.0)]
+
+
+def test_q_values_round_trip_and_show_the_sent_and_the_best_action():
+    data = encode_q_values(dfa_state=1, action=Action.RIGHT, greedy=False,
+                           values=[0.5, 2.0, -1.0, 0.0, 1.5])
+    q = decode_q_values(data)
+    assert (q.dfa_state, q.action, q.greedy, q.best, q.explored) == (1, 2, False, 1, True)
+    view = RobotView('')
+    view.on_q_values(q)
+    assert view.take_changes() == {'q_values'}
+    assert view.q_values == {'LEFT': 0.5, 'FORWARD': 2.0, 'RIGHT': -1.0, 'BACKWARD': 0.0,
+                             'NOP': 1.5, 'action': 'RIGHT', 'best': 'FORWARD',
+                             'explored': True, 'greedy': False, 'dfa_state': 1,
+                             'action_index': 2}
+    view.on_cmd_vel(0.0, -0.5)
+    assert view.action['q_values_available'] is True
+
+
+@pytest.mark.parametrize('data, offset, problem', [
+    ([0, 1, 1, 0.1, 0.2], 3, 'expected 3 + 5'),
+    ([0, 1, 1, 0, 0, 0, 0, 0], 2, 'data_offset 2'),
+    ([0, 7, 1, 0, 0, 0, 0, 0], 3, 'action 7.0 is not in 0..4'),
+    ([0.5, 1, 1, 0, 0, 0, 0, 0], 3, 'dfa_state 0.5'),
+    ([0, 1, 1, 0, float('nan'), 0, 0, 0], 3, 'non-finite'),
+])
+def test_q_values_decoding_names_the_problem(data, offset, problem):
+    with pytest.raises(ValueError, match=re.escape(problem)):
+        decode_q_values(data, offset)

@@ -116,7 +116,8 @@ def test_run_sh_view_shows_training_live_with_derived_channels(tmp_path):
         wait_for(lambda: listening(port) or proc.poll() is not None, 150.0, 'the viewer')
         client = subprocess.run(
             [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
-             '/odom,/viewer/success_rate,/viewer/dfa,/viewer/trail,/viewer/action', '2', '150'],
+             '/odom,/viewer/success_rate,/viewer/dfa,/viewer/trail,/viewer/action,'
+             '/viewer/q_values,/agent/q_values', '2', '150'],
             capture_output=True, text=True, timeout=180)
         assert client.returncode == 0, client.stdout[-3000:] + client.stderr[-2000:]
     finally:
@@ -135,6 +136,17 @@ def test_run_sh_view_shows_training_live_with_derived_channels(tmp_path):
     assert {a['action'] for a in got['/viewer/action']} <= {
         'LEFT', 'FORWARD', 'RIGHT', 'BACKWARD', 'NOP'}
     assert all(t['byteLength'] > 0 for t in got['/viewer/trail'])
+    # the agent's Q-values: raw (cdr, decoded against the advertised schema) and derived
+    for raw in got['/agent/q_values']:
+        assert raw['layout']['data_offset'] == 3 and len(raw['data']) == 3 + 5
+        assert raw['layout']['dim'][0]['label'] == 'action'
+    names = ['LEFT', 'FORWARD', 'RIGHT', 'BACKWARD', 'NOP']
+    for q in got['/viewer/q_values']:
+        values = [q[name] for name in names]
+        assert all(math.isfinite(v) for v in values)
+        assert q['best'] == names[values.index(max(values))]
+        assert q['action'] == names[q['action_index']]
+        assert q['explored'] == (q['action'] != q['best'])
     assert_no_survivors(run_dir)
 
 
