@@ -2,12 +2,13 @@
 
 import re
 
+import numpy as np
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-from automaton_monitor.monitor import StepRecord
-from automaton_monitor.task import StepResult, Task
+from automaton_monitor.task import Task
 from crm_agent.twist import Action, action_to_twist
+from sapientino_contract.dfa_step import DfaStep
 from sapientino_contract.q_values import decode_q_values, encode_q_values
 from sapientino_viewer.dfa_graph import SPACING, dfa_graph
 from sapientino_viewer.robot_view import ACTION_NAMES, RobotView, action_from_twist
@@ -15,7 +16,7 @@ from sapientino_viewer.scene import dfa_scene, trail_scene
 
 
 def record(episode, step, u_next=0, terminal=False, success=False):
-    return StepRecord(episode, step, 0, StepResult(u_next, -0.1, terminal, success), ())
+    return DfaStep(episode, step, 0, u_next, -0.1, terminal, success, np.zeros((3, 4)))
 
 
 def test_dfa_graph_orders_states_by_distance_to_the_goal():

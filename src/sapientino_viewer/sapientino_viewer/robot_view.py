@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from automaton_monitor.monitor import StepRecord
+from sapientino_contract.dfa_step import DfaStep
 from sapientino_contract.q_values import ACTION_NAMES, QValues
 
 from sapientino_viewer.dfa_graph import DfaGraph, dfa_graph
@@ -57,13 +57,13 @@ class EpisodeOutcomes:
     episode: int | None = None
     episode_ended: bool = False
 
-    def on_step(self, record: StepRecord) -> None:
+    def on_step(self, record: DfaStep) -> None:
         if record.episode != self.episode:
             if self.episode is not None and not self.episode_ended:
                 self._end('time_limit')
             self.episode, self.episode_ended = record.episode, False
-        if record.result.terminal and not self.episode_ended:
-            self._end('success' if record.result.success else 'failure')
+        if record.terminal and not self.episode_ended:
+            self._end('success' if record.success else 'failure')
 
     def _end(self, outcome: str) -> None:
         self.episode_ended = True
@@ -117,7 +117,7 @@ class RobotView:
             self.dfa_state = state
             self.changed.add('dfa')
 
-    def on_step(self, record: StepRecord) -> None:
+    def on_step(self, record: DfaStep) -> None:
         if record.step == 0:
             # The monitor's step 0 follows the reset, whose odometry #0 may already be here.
             last = self.trail[-1] if self.trail else None
@@ -127,7 +127,7 @@ class RobotView:
             self.changed.add('trail')
         self.step = record.step
         self.outcomes.on_step(record)
-        self.on_dfa_state(record.result.u_next)
+        self.on_dfa_state(record.next_dfa_state)
         self.changed.add('success_rate')
 
     def on_cmd_vel(self, linear_x: float, angular_z: float, v_last: float | None = None) -> None:

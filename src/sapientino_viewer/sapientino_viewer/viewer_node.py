@@ -25,6 +25,7 @@ ROS), ``exclude`` (regex of topics not to advertise), ``discovery_period`` (s),
 from __future__ import annotations
 
 import json
+import struct
 import time
 from dataclasses import dataclass, field
 
@@ -37,13 +38,14 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
-from automaton_monitor.monitor import StepRecord
 from sapientino_bag.message_definition import full_definition
 from sapientino_bag.qos_profile import adapt_request_to_offers
 from sapientino_bag.recorder_node import (TakenInBatches, message_type, qos_from_rclpy,
                                           qos_to_rclpy, take_pending)
 from sapientino_bag.topic_selection import TopicSelection
+from sapientino_contract.dfa_step import decode_dfa_step
 from sapientino_contract.q_values import ACTION_NAMES, decode_q_values
+from sapientino_viewer.cdr_fields import float_array, int32_data, odometry_position_speed
 from sapientino_viewer.client_events import (ClientAdvertise, ClientData, ClientEvents,
                                              ClientUnadvertise)
 from sapientino_viewer.robot_view import RobotView
@@ -309,22 +311,25 @@ class ViewerNode(Node):
                 self.publish_derived(robot, now)
 
     def derive(self, view: RobotView, name: str, data: bytes, v_last: float = 0.0) -> None:
+        """Feed one input message to ``view``; the frequent ones are read straight from the
+        CDR bytes (:mod:`sapientino_viewer.cdr_fields`), not built into rclpy messages."""
         try:
-            msg = deserialize_message(data, INPUT_CLASSES[name])
             if name == 'odom':
-                p = msg.pose.pose.position
-                view.on_odometry(p.x, p.y, msg.twist.twist.linear.x)
+                view.on_odometry(*odometry_position_speed(data))
             elif name == 'dfa/step':
-                view.on_step(StepRecord.from_array(msg.data))
-            elif name == 'dfa/description':
-                view.on_description(json.loads(msg.data))
+                data_offset, values = float_array(data)
+                view.on_step(decode_dfa_step(values, data_offset=data_offset))
             elif name == 'dfa/state':
-                view.on_dfa_state(int(msg.data))
-            elif name == 'cmd_vel':
-                view.on_cmd_vel(msg.linear.x, msg.angular.z, v_last)
+                view.on_dfa_state(int32_data(data))
             elif name == 'agent/q_values':
-                view.on_q_values(decode_q_values(msg.data, int(msg.layout.data_offset)))
-        except (ValueError, KeyError, TypeError) as exc:
+                view.on_q_values(decode_q_values(*reversed(float_array(data, 'f4'))))
+            elif name == 'cmd_vel':
+                msg = deserialize_message(data, INPUT_CLASSES[name])
+                view.on_cmd_vel(msg.linear.x, msg.angular.z, v_last)
+            elif name == 'dfa/description':
+                view.on_description(json.loads(deserialize_message(
+                    data, INPUT_CLASSES[name]).data))
+        except (ValueError, KeyError, TypeError, struct.error) as exc:
             self.get_logger().warn(f'{view.namespace}/{name}: cannot derive from it: {exc}',
                                    throttle_duration_sec=5.0)
 
