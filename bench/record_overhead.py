@@ -20,42 +20,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
+from graph_runs import ROOT, rotating_order, run_graph
+
 NODES = ('recorder_node', 'sim_node', 'monitor_node', 'agent_node')
 TARGET = 0.10
 STEP_TOPICS = ('/odom', '/colour', '/dfa/step')
-
-
-def node_cpu_seconds(run_dir: Path) -> dict[str, float]:
-    """CPU seconds (user + system) so far of each live node process started for ``run_dir``."""
-    ticks = os.sysconf('SC_CLK_TCK')
-    found: dict[str, float] = {}
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmdline = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
-            # the command name may contain spaces and ')': split after its last ')'
-            fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
-        except OSError:
-            continue
-        if str(run_dir) not in cmdline or '--params-file' not in cmdline:
-            continue
-        name = next((n for n in NODES if n in cmdline), None)
-        if name is not None:
-            found[name] = (int(fields[11]) + int(fields[12])) / ticks
-    return found
 
 
 def run_once(work: Path, label: str, record: bool, args: argparse.Namespace) -> dict:
@@ -66,33 +42,13 @@ def run_once(work: Path, label: str, record: bool, args: argparse.Namespace) -> 
             '--run-dir', str(run_dir), '--bag-dir', str(work / 'bags' / label)]
     if not record:
         argv.append('--no-record')
-    log_path = work / f'{label}.log'
-    cpu: dict[str, float] = {}
-    started = time.monotonic()
-    with open(log_path, 'w') as log:
-        proc = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-        try:
-            while proc.poll() is None:
-                if time.monotonic() - started > args.timeout:
-                    raise SystemExit(f'record_overhead: {label} ran over {args.timeout:.0f} s; '
-                                     f'see {log_path}')
-                cpu.update(node_cpu_seconds(run_dir))   # the last sample before each exits
-                time.sleep(0.5)
-        finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-    summary_path = run_dir / 'summary.json'
-    if proc.returncode != 0 or not summary_path.exists():
-        raise SystemExit(f'record_overhead: {label} failed (exit {proc.returncode}); '
-                         f'see {log_path}')
-    summary = json.loads(summary_path.read_text())
+    run = run_graph('record_overhead', label, argv, run_dir, work / f'{label}.log',
+                    args.timeout, NODES, poll_s=0.5)
+    summary = run.summary
     result = {'label': label, 'record': record, 'steps_per_s': summary['steps_per_s'],
               'env_steps': summary['env_steps'], 'updates': summary['updates'],
-              'agent_wall_s': summary['wall_time_s'],
-              'launcher_wall_s': round(time.monotonic() - started, 1),
-              'cpu_s': {n: round(cpu[n], 2) for n in NODES if n in cpu}}
+              'agent_wall_s': summary['wall_time_s'], 'launcher_wall_s': run.wall_s,
+              'cpu_s': run.cpu_s}
     if record:
         bags = list((work / 'bags' / label).glob('*/metadata.yaml'))
         if len(bags) != 1:
@@ -147,11 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'record_overhead: {args.pairs} pairs of ./run.sh --map {args.map} --episodes '
           f'{args.episodes} --seed {args.seed} [--no-record]; runs in {work}', flush=True)
 
-    runs = []
-    for pair in range(args.pairs):
-        order = (True, False) if pair % 2 == 0 else (False, True)
-        for record in order:
-            runs.append(run_once(work, f'{pair}_{"rec" if record else "norec"}', record, args))
+    runs = [run_once(work, f'{pair}_{mode}', mode == 'rec', args)
+            for pair, mode in rotating_order(('rec', 'norec'), args.pairs)]
     work_done = {(r['env_steps'], r['updates']) for r in runs}
     if len(work_done) != 1:
         print(f'record_overhead: warning: runs did different work (env steps, updates): '

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import re
 import signal
 import subprocess
 import sys
@@ -33,42 +31,12 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from graph_runs import ROOT, node_processes, rss_mib, stop_group
+
+SOAK_NODES = ('sim_node', 'monitor_node', 'agent_node', 'recorder_node')
 #: Bytes one stored experience occupies in the replay buffer's arrays (obs and next_obs: 6
 #: float32 each; dfa_state, action, next_dfa_state: int64; reward, terminal: float32).
 EXPERIENCE_BYTES = 2 * 6 * 4 + 3 * 8 + 2 * 4
-
-
-def node_processes(run_dir: Path) -> dict[str, int]:
-    """{node label: pid} of the run's nodes (their command lines name the run folder)."""
-    found = {}
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmdline = (entry / 'cmdline').read_bytes().split(b'\0')
-        except OSError:
-            continue
-        args = [a.decode(errors='replace') for a in cmdline if a]
-        if not args or not any(str(run_dir) in a for a in args):
-            continue
-        executable = Path(args[0]).name
-        if executable == 'python3' or executable.startswith('python'):
-            executable = Path(args[1]).name if len(args) > 1 else executable
-        if executable not in ('sim_node', 'monitor_node', 'agent_node', 'recorder_node'):
-            continue
-        namespace = next((a.split(':=/', 1)[1] for a in args if a.startswith('__ns:=/')), '')
-        found[f'{executable}{"_" + namespace if namespace else ""}'] = int(entry.name)
-    return found
-
-
-def rss_mib(pid: int) -> float | None:
-    try:
-        status = Path(f'/proc/{pid}/status').read_text()
-    except OSError:
-        return None
-    match = re.search(r'^VmRSS:\s+(\d+) kB', status, re.MULTILINE)
-    return int(match.group(1)) / 1024 if match else None
 
 
 def episodes_logged(run_dir: Path) -> int:
@@ -114,7 +82,7 @@ def soak(args: argparse.Namespace) -> dict:
         deadline = training_from + 60.0 * args.minutes
         while True:
             now = time.monotonic()
-            for label, pid in node_processes(run_dir).items():
+            for label, pid in node_processes(run_dir, SOAK_NODES).items():
                 value = rss_mib(pid)
                 if value is not None:
                     samples.setdefault(label, []).append((round(now - training_from, 1),
@@ -125,13 +93,7 @@ def soak(args: argparse.Namespace) -> dict:
             time.sleep(min(args.sample_every, max(0.0, deadline - now)))
         ended_early = proc.poll() is not None
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(120)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+        stop_group(proc, signal.SIGINT)   # Ctrl-C: the agent saves, the recorder closes the bag
         log.close()
     summary = json.loads((run_dir / 'summary.json').read_text())
     bags = [p for p in bag_dir.iterdir() if p.is_dir()]

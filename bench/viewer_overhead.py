@@ -23,20 +23,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import socket
 import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from graph_runs import ROOT, rotating_order, run_graph
+
 CLIENT = ROOT / 'tests' / 'foxglove_client' / 'client.js'
 MODES = ('off', 'idle', 'client')
 TARGET_CLIENT = 0.05
+NODES = ('sim_node', 'monitor_node', 'agent_node', 'viewer_node')
 
 
 def free_port() -> int:
@@ -50,28 +50,6 @@ def listening(port: int) -> bool:
         return s.connect_ex(('127.0.0.1', port)) == 0
 
 
-NODES = ('sim_node', 'monitor_node', 'agent_node', 'viewer_node')
-
-
-def node_cpu_seconds(run_dir: Path) -> dict[str, float]:
-    """CPU seconds (user + system) so far of each node process started for ``run_dir``."""
-    found = {}
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmdline = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
-            fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
-        except OSError:
-            continue
-        if str(run_dir) not in cmdline or '--params-file' not in cmdline:
-            continue
-        name = next((n for n in NODES if n in cmdline), None)
-        if name is not None:
-            found[name] = (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-    return found
-
-
 def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dict:
     run_dir = work / label
     port = free_port()
@@ -80,42 +58,27 @@ def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dic
             '--run-dir', str(run_dir), '--no-record']
     if mode != 'off':
         argv += ['--view', str(port)]
-    log_path = work / f'{label}.log'
-    client = None
     client_out = work / f'{label}.client.jsonl'
-    cpu: dict[str, float] = {}
-    started = time.monotonic()
-    with open(log_path, 'w') as log:
-        proc = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-        try:
-            while proc.poll() is None:
-                if time.monotonic() - started > args.timeout:
-                    raise SystemExit(f'viewer_overhead: {label} ran over {args.timeout:.0f} s; '
-                                     f'see {log_path}')
-                if mode == 'client' and client is None and listening(port):
-                    client = subprocess.Popen(
-                        ['node', str(CLIENT), 'count', f'ws://127.0.0.1:{port}',
-                         str(args.timeout)], stdout=open(client_out, 'w'),
-                        stderr=subprocess.STDOUT, start_new_session=True)
-                cpu.update(node_cpu_seconds(run_dir))  # the last sample before each exits
-                time.sleep(0.2)
-        finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-            if client is not None:
-                client.send_signal(signal.SIGTERM)
-                client.wait(10)
-    summary_path = run_dir / 'summary.json'
-    if proc.returncode != 0 or not summary_path.exists():
-        raise SystemExit(f'viewer_overhead: {label} failed (exit {proc.returncode}); '
-                         f'see {log_path}')
-    summary = json.loads(summary_path.read_text())
+    clients = []
+
+    def connect_client() -> None:
+        if mode == 'client' and not clients and listening(port):
+            clients.append(subprocess.Popen(
+                ['node', str(CLIENT), 'count', f'ws://127.0.0.1:{port}', str(args.timeout)],
+                stdout=open(client_out, 'w'), stderr=subprocess.STDOUT,
+                start_new_session=True))
+
+    try:
+        run = run_graph('viewer_overhead', label, argv, run_dir, work / f'{label}.log',
+                        args.timeout, NODES, while_running=connect_client)
+    finally:
+        for client in clients:
+            client.send_signal(signal.SIGTERM)
+            client.wait(10)
+    summary, cpu = run.summary, run.cpu_s
     result = {'label': label, 'mode': mode, 'steps_per_s': summary['steps_per_s'],
               'env_steps': summary['env_steps'], 'updates': summary['updates'],
-              'agent_wall_s': summary['wall_time_s'],
-              'cpu_s': {n: round(cpu[n], 2) for n in NODES if n in cpu}}
+              'agent_wall_s': summary['wall_time_s'], 'cpu_s': cpu}
     graph_cpu = sum(v for n, v in cpu.items() if n != 'viewer_node')
     # The viewer's CPU as a share of the graph's: what it takes from training where the graph
     # is CPU-bound, and far less noisy on a shared machine than steps/s.
@@ -148,11 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'viewer_overhead: {args.rounds} rounds of ./run.sh --no-record --map {args.map} '
           f'--episodes {args.episodes} --seed {args.seed} [--view [+ client]]; in {work}',
           flush=True)
-    runs = []
-    for index in range(args.rounds):
-        order = MODES[index % 3:] + MODES[:index % 3]
-        for mode in order:
-            runs.append(run_once(work, f'{index}_{mode}', mode, args))
+    runs = [run_once(work, f'{index}_{mode}', mode, args)
+            for index, mode in rotating_order(MODES, args.rounds)]
     work_done = {(r['env_steps'], r['updates']) for r in runs}
     if len(work_done) != 1:
         print(f'viewer_overhead: warning: runs did different work: {sorted(work_done)}',
