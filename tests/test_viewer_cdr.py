@@ -3,11 +3,14 @@ as rclpy's own serialisation of the same messages, whatever the string and label
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
-from std_msgs.msg import Float32MultiArray, Float64MultiArray, Int32, MultiArrayDimension
+from std_msgs.msg import (Float32MultiArray, Float64MultiArray, Int32, MultiArrayDimension,
+                             String)
 
-from sapientino_viewer.cdr_fields import float_array, int32_data, odometry_position_speed
+from sapientino_viewer.cdr_fields import (float_array, int32_data, odometry_position_speed,
+                                          string_data, twist_linear_x_angular_z)
 
 
 @pytest.mark.parametrize('frame_id, child', [('odom', 'base_link'), ('', ''), ('abc', 'x' * 13)])
@@ -42,3 +45,11 @@ def test_int32_and_bad_input():
     truncated = serialize_message(Float64MultiArray(data=[1.0, 2.0]))[:-8]
     with pytest.raises(ValueError, match='does not fit'):
         float_array(truncated)
+
+
+@pytest.mark.parametrize('text', ['', 'blue', '{"formula": "blue,green", "n": 3}'])
+def test_strings_and_twists(text):
+    assert string_data(serialize_message(String(data=text))) == text
+    twist = Twist()
+    twist.linear.x, twist.linear.y, twist.angular.x, twist.angular.z = 0.3, 1.0, 2.0, -0.52
+    assert twist_linear_x_angular_z(serialize_message(twist)) == (0.3, -0.52)

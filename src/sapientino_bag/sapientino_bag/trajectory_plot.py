@@ -37,17 +37,11 @@ def episodes_to_draw(episodes: list, ranges: list[tuple[int, int]] | None = None
     return chosen
 
 
-def trajectory_figure(episodes, grid=None, markers=None, title: str = ''):
-    """The matplotlib figure (map, one line per episode, colour bar ``episode``)."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
+def draw_map(ax, grid=None, markers=None) -> None:
+    """The map on ``ax`` in ``odom`` metres: ``grid`` an OccupancyGrid-like object (walls
+    dark), ``markers`` a MarkerArray-like one (a coloured square per CUBE marker)."""
     from matplotlib.patches import Rectangle
-    from mpl_toolkits.axes_grid1 import make_axes_locatable
 
-    fig, ax = plt.subplots(figsize=(7.5, 6))
     if grid is not None and grid.info.width and grid.info.height:
         res = grid.info.resolution or 1.0
         ox, oy = grid.info.origin.position.x, grid.info.origin.position.y
@@ -62,6 +56,19 @@ def trajectory_figure(episodes, grid=None, markers=None, title: str = ''):
         ax.add_patch(Rectangle((p.x - s.x / 2, p.y - s.y / 2), s.x or 1.0, s.y or 1.0,
                                color=(c.r, c.g, c.b), alpha=max(0.3, min(1.0, c.a or 1.0)),
                                zorder=1))
+
+
+def trajectory_figure(episodes, grid=None, markers=None, title: str = ''):
+    """The matplotlib figure (map, one line per episode, colour bar ``episode``)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+    fig, ax = plt.subplots(figsize=(7.5, 6))
+    draw_map(ax, grid, markers)
     numbers = [e.episode for e in episodes] or [0]
     scale = ScalarMappable(Normalize(min(numbers), max(max(numbers), min(numbers) + 1)),
                            plt.get_cmap('viridis'))

@@ -72,3 +72,20 @@ def float_array(data: bytes, dtype: str = 'f8') -> tuple[int, np.ndarray]:
     values = np.frombuffer(data, dtype=np.dtype(dtype).newbyteorder(order), count=length,
                            offset=start)
     return data_offset, values
+
+
+def string_data(data: bytes) -> str:
+    """``data`` of a std_msgs/String."""
+    order = _order(data)
+    (length,) = struct.unpack_from(order + 'I', data, ENCAPSULATION)
+    if length < 1 or ENCAPSULATION + 4 + length > len(data):
+        raise ValueError(f'a {length}-byte string does not fit in {len(data)} bytes')
+    return bytes(data[ENCAPSULATION + 4:ENCAPSULATION + 3 + length]).decode()
+
+
+def twist_linear_x_angular_z(data: bytes) -> tuple[float, float]:
+    """``linear.x`` (m/s) and ``angular.z`` (rad/s) of a geometry_msgs/Twist."""
+    order = _order(data)
+    (linear_x,) = struct.unpack_from(order + 'd', data, ENCAPSULATION)
+    (angular_z,) = struct.unpack_from(order + 'd', data, ENCAPSULATION + 40)
+    return linear_x, angular_z

@@ -19,15 +19,15 @@ Parameters: ``host`` (default 127.0.0.1: an open port on a robot's network is a 
 ``port`` (8765; 0 picks a free one), ``allow_client_publish`` (false: clients cannot publish to
 ROS), ``exclude`` (regex of topics not to advertise), ``discovery_period`` (s),
 ``batch_period`` (s), ``derived_period`` (s between two updates of the derived channels),
-``trail_length`` (points). No services are offered to clients.
+``trail_length`` (points), ``best_effort`` (true: volatile topics are subscribed best-effort,
+so that their publishers track no acknowledgements from the viewer; false: reliable when every
+publisher is, the rosbag2 rule). No services are offered to clients.
 """
 
 from __future__ import annotations
 
-import json
-import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import foxglove
 import rclpy
@@ -36,29 +36,22 @@ from foxglove.channels import SceneUpdateChannel
 from foxglove.websocket import Capability
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 
 from sapientino_bag.message_definition import full_definition
 from sapientino_bag.qos_profile import adapt_request_to_offers
 from sapientino_bag.recorder_node import (TakenInBatches, message_type, qos_from_rclpy,
                                           qos_to_rclpy, take_pending)
 from sapientino_bag.topic_selection import TopicSelection
-from sapientino_contract.dfa_step import decode_dfa_step
-from sapientino_contract.q_values import ACTION_NAMES, decode_q_values
-from sapientino_viewer.cdr_fields import float_array, int32_data, odometry_position_speed
+from sapientino_contract.q_values import ACTION_NAMES
 from sapientino_viewer.client_events import (ClientAdvertise, ClientData, ClientEvents,
                                              ClientUnadvertise)
+from sapientino_viewer.robot_inputs import INPUT_ERRORS, ROBOT_INPUTS, feed
 from sapientino_viewer.robot_view import RobotView
 from sapientino_viewer.scene import dfa_scene, trail_scene
 
 QUEUE_DEPTH = 100
 #: Discovery rounds a topic must be missing from the graph before its channel is closed.
 REMOVE_AFTER = 3
-#: The inputs of the derived channels, relative to a robot's namespace, and their types.
-ROBOT_INPUTS = {'odom': 'nav_msgs/msg/Odometry', 'dfa/step': 'std_msgs/msg/Float64MultiArray',
-                'dfa/description': 'std_msgs/msg/String', 'dfa/state': 'std_msgs/msg/Int32',
-                'cmd_vel': 'geometry_msgs/msg/Twist',
-                'agent/q_values': 'std_msgs/msg/Float32MultiArray'}
 #: The inputs each derived channel is made of.
 DERIVED_INPUTS = {'trail': ('odom', 'dfa/step'),
                   'dfa_graph': ('dfa/description', 'dfa/state', 'dfa/step'),
@@ -68,8 +61,6 @@ DERIVED_INPUTS = {'trail': ('odom', 'dfa/step'),
                   'success_rate': ('dfa/step',)}
 #: Inputs of which only the latest message of a batch counts (decoded once per batch).
 LATEST_ONLY = ('cmd_vel', 'agent/q_values')
-#: Python classes of the derived inputs (looked up once: an import per message costs).
-INPUT_CLASSES = {name: message_type(type_name) for name, type_name in ROBOT_INPUTS.items()}
 JSON_SCHEMAS = {
     'dfa': {'type': 'object', 'properties': {
         'state': {'type': 'integer'}, 'step': {'type': 'integer'}, 'kind': {'type': 'string'},
@@ -138,9 +129,11 @@ class ViewerNode(Node):
         self.declare_parameter('discovery_period', 0.5)
         self.declare_parameter('batch_period', 0.1)
         self.declare_parameter('trail_length', 2000)
+        self.declare_parameter('best_effort', True)
         param = self.get_parameter
         self.selection = TopicSelection([], param('exclude').value, False)
         self.trail_length = int(param('trail_length').value)
+        self.best_effort = bool(param('best_effort').value)
         self.declare_parameter('derived_period', 0.2)
         self.derived_period_ns = int(float(param('derived_period').value) * 1e9)
         self.last_derived_ns = 0
@@ -264,6 +257,9 @@ class ViewerNode(Node):
         publishers = self.get_publishers_info_by_topic(forwarded.name)
         offers = [qos_from_rclpy(p.qos_profile) for p in publishers]
         request = adapt_request_to_offers(offers, QUEUE_DEPTH)
+        if self.best_effort and request.durability == 'volatile':
+            # no acknowledgements for the publishers to track (latched topics stay reliable)
+            request = replace(request, reliability='best_effort')
 
         def never_called(data: bytes) -> None:
             raise AssertionError('the viewer takes its messages in batches')
@@ -310,26 +306,11 @@ class ViewerNode(Node):
             for robot in self.robots.values():
                 self.publish_derived(robot, now)
 
-    def derive(self, view: RobotView, name: str, data: bytes, v_last: float = 0.0) -> None:
-        """Feed one input message to ``view``; the frequent ones are read straight from the
-        CDR bytes (:mod:`sapientino_viewer.cdr_fields`), not built into rclpy messages."""
+    def derive(self, view: RobotView, name: str, data: bytes, v_last: float | None = None
+               ) -> None:
         try:
-            if name == 'odom':
-                view.on_odometry(*odometry_position_speed(data))
-            elif name == 'dfa/step':
-                data_offset, values = float_array(data)
-                view.on_step(decode_dfa_step(values, data_offset=data_offset))
-            elif name == 'dfa/state':
-                view.on_dfa_state(int32_data(data))
-            elif name == 'agent/q_values':
-                view.on_q_values(decode_q_values(*reversed(float_array(data, 'f4'))))
-            elif name == 'cmd_vel':
-                msg = deserialize_message(data, INPUT_CLASSES[name])
-                view.on_cmd_vel(msg.linear.x, msg.angular.z, v_last)
-            elif name == 'dfa/description':
-                view.on_description(json.loads(deserialize_message(
-                    data, INPUT_CLASSES[name]).data))
-        except (ValueError, KeyError, TypeError, struct.error) as exc:
+            feed(view, name, data, v_last)
+        except INPUT_ERRORS as exc:
             self.get_logger().warn(f'{view.namespace}/{name}: cannot derive from it: {exc}',
                                    throttle_duration_sec=5.0)
 
