@@ -433,6 +433,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--repeat', type=int, default=1,
                         help='run every ./run.sh configuration this many times, alternating '
                         'with --compare; the medians count (default: 1)')
+    parser.add_argument('--skip-no-learning', action='store_true',
+                        help='leave out the ./run.sh runs without learning')
     parser.add_argument('--compare', type=Path, default=None, metavar='ROOT',
                         help='also run every ./run.sh configuration from this checkout (e.g. '
                         'the code before a change), right after this one\'s')
@@ -485,8 +487,9 @@ def main(argv: list[str] | None = None) -> int:
                               **common))
 
     for rep in range(args.repeat):
-        graph('nolearn', './run.sh, no learning, no recorder', rep, robots=1, record=False,
-              agent_params=[NO_LEARNING])
+        if not args.skip_no_learning:
+            graph('nolearn', './run.sh, no learning, no recorder', rep, robots=1,
+                  record=False, agent_params=[NO_LEARNING])
         for n in args.robots:
             graph(f'learn_{n}', f'./run.sh, learning (defaults), {n} robot(s), no recorder',
                   rep, robots=n, record=False, agent_params=[])
