@@ -40,6 +40,16 @@ def test_flags_with_one_boolean_convention_round_trip():
         parser.parse_args(['--crm', 'false'])     # not a second boolean form
 
 
+def test_only_some_fields_become_flags():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, Example, only=('crm', 'rate'))
+    assert vars(parser.parse_args(['--no-crm'])) == {'crm': False, 'rate': 0.5}
+    with pytest.raises(SystemExit):
+        parser.parse_args(['--episodes', '3'])
+    with pytest.raises(ValueError, match="Example has no option 'seed'"):
+        add_arguments(argparse.ArgumentParser(), Example, only=('seed',))
+
+
 def test_parameters_take_the_same_defaults_and_help():
     table = parameter_table(Example, overrides={'rate': 0.1})
     assert table['episodes'] == (10, 'training episodes')

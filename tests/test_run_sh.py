@@ -57,7 +57,8 @@ def assert_no_survivors(run_dir: Path) -> None:
 
 
 def test_run_sh_trains_and_summarises(tmp_path):
-    proc, run_dir, bag_dir = start_run(tmp_path, '--episodes', '3', '--max-episode-steps', '40')
+    proc, run_dir, bag_dir = start_run(tmp_path, '--episodes', '3', '--max-episode-steps', '40',
+                                       '--no-crm', '--seed', '5')
     try:
         out, _ = proc.communicate(timeout=240)
     finally:
@@ -65,7 +66,8 @@ def test_run_sh_trains_and_summarises(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 0, out
     summary = json.loads((run_dir / 'summary.json').read_text())
-    assert summary['episodes'] == 3, summary
+    assert summary['episodes'] == 3 and summary['crm'] is False, summary
+    assert (run_dir / 'params' / 'agent.yaml').read_text().count('seed: 5') == 1
     assert 'Summary' in out and str(run_dir) in out
     assert list(run_dir.rglob('*.pt')), 'no checkpoint written'
     assert (run_dir / 'learning_curve.png').exists()
@@ -115,6 +117,41 @@ def test_moving_starts_default_to_the_headless_trainers_share():
 
     assert parse_args(['--random-start']).random_start_speed == RANDOM_START_SPEED == \
         TrainerOptions().random_start_speed
+
+
+def test_flags_that_are_node_options_come_from_their_dataclass_fields():
+    from crm_agent.agent_options import AgentOptions
+    from crm_agent.options import field_help
+    from sapientino_launch.train import AGENT_FLAGS, START_FLAGS, build_parser, parse_args
+    from sapientino_sim.simulator import SimConfig
+
+    actions = {action.dest: action for action in build_parser()._actions}
+    defaults = vars(parse_args([]))
+    for cls, names in ((AgentOptions, AGENT_FLAGS), (SimConfig, START_FLAGS)):
+        for name in names:
+            assert defaults[name] == getattr(cls(), name), name
+            assert actions[name].help.startswith(field_help(cls)[name]), name
+            assert actions[name].option_strings[0] == '--' + name.replace('_', '-')
+    # one boolean form, --x / --no-x; the forms users typed before keep working
+    assert parse_args(['--no-crm']).crm is False and parse_args(['--crm']).crm is True
+    assert parse_args(['--no-record']).record is False and parse_args([]).record is True
+    assert parse_args(['--random-start']).random_start is True
+    assert parse_args(['--respawn']).respawn is True and parse_args([]).respawn is False
+    with pytest.raises(SystemExit):
+        parse_args(['--crm', 'false'])
+
+
+def test_a_launch_json_written_before_the_boolean_forms_resumes_the_same(tmp_path):
+    from sapientino_launch.train import parse_args, resumed_args
+
+    (tmp_path / 'checkpoints').mkdir()
+    (tmp_path / 'checkpoints' / 'last.pt').write_bytes(b'')
+    (tmp_path / 'launch.json').write_text(json.dumps(
+        {'map': 'map3_easy', 'episodes': 30, 'no_crm': True, 'no_record': True, 'bag': None}))
+    args, checkpoint, layout = resumed_args(parse_args(['--resume', str(tmp_path)]))
+    assert (args.crm, args.record, args.episodes, args.map) == (False, False, 30, 'map3_easy')
+    assert checkpoint == tmp_path.resolve() / 'checkpoints' / 'last.pt'
+    assert not hasattr(args, 'no_crm') and layout.bag_dir is None
 
 
 @pytest.mark.parametrize('bad', [['--robots', '0'], ['--map', 'no_such_map'],

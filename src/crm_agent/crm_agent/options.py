@@ -86,15 +86,23 @@ def flag(name: str) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser, cls: type, title: str | None = None,
                   overrides: dict[str, Any] | None = None,
-                  exclude: Iterable[str] = (), required: Iterable[str] = ()) -> None:
+                  exclude: Iterable[str] = (), required: Iterable[str] = (),
+                  only: Iterable[str] | None = None) -> None:
     """One flag per field of ``cls`` (help from its docstring line, default shown).
 
     ``overrides``: defaults that differ from the class's (a command whose default run is
-    another); ``exclude``: fields that get no flag; ``required``: flags that must be given."""
+    another); ``exclude``: fields that get no flag; ``required``: flags that must be given;
+    ``only``: flags for these fields alone (a command that passes a few options on)."""
     group = parser.add_argument_group(title) if title else parser
     helps = field_help(cls)
     values = {**defaults(cls), **(overrides or {})}
     exclude, required = set(exclude), set(required)
+    names = {f.name for f in fields(cls)}
+    if only is not None:
+        unknown = sorted(set(only) - names)
+        if unknown:
+            raise ValueError(f'{cls.__name__} has no option {unknown[0]!r}')
+        exclude |= names - set(only)
     for f in fields(cls):
         if f.name in exclude:
             continue

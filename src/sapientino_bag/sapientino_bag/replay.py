@@ -27,11 +27,10 @@ import sys
 import time
 from dataclasses import replace
 
-import rclpy
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -42,6 +41,7 @@ from sapientino_bag.playback import PlaybackWindow, WithoutState, changed_state,
 from sapientino_bag.playback_control import PlaybackControl
 from sapientino_bag.qos_profile import adapt_offer_to_recorded
 from sapientino_bag.recorder_node import qos_to_rclpy
+from sapientino_contract.node_main import run_node
 
 QUEUE_DEPTH = 100
 CLOCK_TOPIC = '/clock'
@@ -426,40 +426,31 @@ def stop_viewer(viewer: subprocess.Popen) -> None:
         viewer.wait()
 
 
+def make_player(args: argparse.Namespace) -> Player:
+    bag = BagReader(args.bag)
+    for problem in bag.problems:
+        print(f'replay: warning: {problem}', file=sys.stderr)
+    return Player(bag, args)
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv if argv is None else argv
     # Split by hand: rcl would take our `--remap old:=new` for a (deprecated) ROS remap rule.
     cut = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
     args = parse_args(argv[1:cut])
-    rclpy.init(args=argv[:1] + argv[cut:])
-    player = None
     viewer = start_viewer(args.view, argv[cut:]) if args.view is not None else None
-    try:
-        bag = BagReader(args.bag)
-        for problem in bag.problems:
-            print(f'replay: warning: {problem}', file=sys.stderr)
-        player = Player(bag, args)
+
+    def play(player: Player, stop_requested) -> None:
         if viewer is not None:
             wait_for_viewer_client(player)
         count = player.play()
-        player.get_logger().info(f'published {count} messages from {bag.path}')
-    except BagError as exc:
-        print(f'replay: error: {exc}', file=sys.stderr)
-        raise SystemExit(1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RuntimeError, SystemError) as error:
-        # On SIGINT rclpy's signal handler shuts the context down; a take already under way
-        # then fails with a RuntimeError instead of ExternalShutdownException, or with a
-        # SystemError caused by the KeyboardInterrupt when it lands in a message constructor
-        # that rclpy's C++ take called.
-        if rclpy.ok() and not isinstance(error.__cause__, KeyboardInterrupt):
-            raise
-        pass
+        player.get_logger().info(f'published {count} messages from {player.bag.path}')
+
+    try:
+        # A bad bag exits 1 with 'replay: <the problem>'; Ctrl-C stops cleanly (status 0).
+        run_node('replay', lambda: make_player(args), argv[:1] + argv[cut:],
+                 config_errors=(BagError,), config_status=1, spin=play,
+                 close=lambda player, interrupted: player.services_executor.shutdown())
     finally:
-        if player is not None:
-            player.services_executor.shutdown()
-            player.destroy_node()
-        rclpy.try_shutdown()
         if viewer is not None:
             stop_viewer(viewer)

@@ -25,13 +25,25 @@ from pathlib import Path
 
 import yaml
 
+from crm_agent.agent_options import AgentOptions
+from crm_agent.options import add_arguments
 from sapientino_contract.maps import SEED_TASKS, load_map
 from sapientino_launch.process_group import ProcessGroup, find_executable, tail
 from sapientino_launch.ros_domain import reserve_domain
+from sapientino_sim.simulator import SimConfig
 
 DEFAULT_MAP = 'map2_easy'
-#: The headless trainer's TrainerOptions.random_start_speed (a test keeps the two equal).
-RANDOM_START_SPEED = 0.0
+#: ./run.sh flags that are agent_node parameters: name, default and help are AgentOptions'
+#: fields (crm_agent.options), a boolean is --x / --no-x.
+AGENT_FLAGS = ('seed', 'crm', 'max_episode_steps', 'episodes')
+#: ./run.sh flags that are sim_node parameters (run.sh hands them to every simulator), defined
+#: once in SimConfig.
+START_FLAGS = ('random_start', 'random_start_speed')
+#: The share of moving random starts (a test keeps it the headless trainer's).
+RANDOM_START_SPEED = SimConfig().random_start_speed
+#: launch.json of runs stored before the booleans were --x / --no-x: old key -> new key (the
+#: old one is its negation).
+NEGATED_KEYS = {'no_crm': 'crm', 'no_record': 'record'}
 #: --respawn: a node that died more often than this stops the run (a crash loop is a bug).
 RESPAWN_LIMIT = 10
 #: --respawn: seconds between a death and the restart (as ros2 launch's respawn_delay).
@@ -59,7 +71,8 @@ class Layout:
         return self.run_dir / 'params'
 
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """./run.sh's flags: its own, and the agent's and simulator's options it passes on."""
     parser = argparse.ArgumentParser(
         prog='./run.sh',
         description='Train the gated-expert DQN with CRM through the ROS graph: sim_node, '
@@ -69,25 +82,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument('--task', default=None,
                         help="LDLf/LTLf formula or colour list such as 'blue,green' "
                              "(default: the seed task of the map)")
-    parser.add_argument('--episodes', type=int, default=150,
-                        help='training episodes (default: %(default)s)')
-    parser.add_argument('--max-episode-steps', type=int, default=500,
-                        help='time limit per episode in steps (default: %(default)s)')
-    parser.add_argument('--seed', type=int, default=0, help='random seed (default: %(default)s)')
-    parser.add_argument('--no-crm', action='store_true',
-                        help='store only the real transition (no counterfactual experiences)')
+    add_arguments(parser, AgentOptions, only=AGENT_FLAGS)
     parser.add_argument('--robots', type=int, default=1,
                         help='simulated robots /robot1../robotN feeding one learner (default: 1)')
-    parser.add_argument('--random-start', action='store_true',
-                        help='start training episodes from random free cells and headings')
-    parser.add_argument('--random-start-speed', type=float, default=RANDOM_START_SPEED,
-                        metavar='SHARE',
-                        help='with --random-start: the share of episodes that start moving, at '
-                             'a random reachable speed, as the headless trainer does '
-                             '(default: %(default)s)')
+    add_arguments(parser, SimConfig, only=START_FLAGS)
     parser.add_argument('--bag-dir', type=Path, default=Path('bags'),
                         help='folder that receives the MCAP recording (default: %(default)s)')
-    parser.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    parser.add_argument('--record', action=argparse.BooleanOptionalAction, default=True,
+                        help='record every topic into an MCAP bag under --bag-dir (default: '
+                             '%(default)s)')
     parser.add_argument('--run-dir', type=Path, default=None,
                         help='output folder (default: runs/<date>_<time>_<map>)')
     parser.add_argument('--view', nargs='?', type=int, const=8765, default=None, metavar='PORT',
@@ -95,11 +98,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              'WebSocket server on ws://127.0.0.1:PORT (default port 8765)')
     parser.add_argument('--agent-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='extra agent_node parameter, repeatable (e.g. hidden:=128)')
-    parser.add_argument('--respawn', action='store_true',
+    parser.add_argument('--respawn', action=argparse.BooleanOptionalAction, default=False,
                         help='restart a sim, monitor or recorder node that dies, with the same '
                              'parameters (the agent restarts the episode it cut; the recorder '
                              'continues the bag in a new split); without it a dying node stops '
-                             'the run')
+                             'the run (default: %(default)s)')
     parser.add_argument('--resume', type=Path, default=None, metavar='RUN_DIR',
                         help='continue the run in RUN_DIR (killed, interrupted or crashed) from '
                              'its last checkpoint: the same map, task, robots and parameters '
@@ -109,7 +112,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument('--respawn-limit', type=int, default=RESPAWN_LIMIT, metavar='N',
                         help='with --respawn: stop the run when one node has died more than N '
                              'times (default: %(default)s)')
-    return parser.parse_args(argv)
+    return parser
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
 
 
 def check_map(map_arg: str) -> None:
@@ -173,6 +180,9 @@ def resumed_args(cli: argparse.Namespace) -> tuple[argparse.Namespace, Path, Lay
                          f'run stopped before its first one): start the run again instead')
     try:
         stored = json.loads(launch.read_text())
+        for old, new in NEGATED_KEYS.items():
+            if old in stored:
+                stored[new] = not stored.pop(old)
         args = argparse.Namespace(**{**vars(parse_args([])), **stored})
     except (ValueError, TypeError) as error:
         raise SystemExit(f'./run.sh: --resume: {launch}: unreadable ({error})') from None
@@ -216,7 +226,7 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
               flush=True)
     agent = {
         'mode': 'train', 'episodes': args.episodes, 'max_episode_steps': args.max_episode_steps,
-        'seed': args.seed, 'crm': not args.no_crm, 'run_dir': str(layout.run_dir),
+        'seed': args.seed, 'crm': bool(args.crm), 'run_dir': str(layout.run_dir),
         'robots': [ns for ns in namespaces if ns] or [''],
     }
     agent.update(parse_agent_params(args.agent_param))
@@ -279,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
         stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
         map_label = Path(args.map).stem
         run_dir = (args.run_dir or Path('runs') / f'{stamp}_{map_label}').resolve()
-        bag_dir = None if args.no_record else (
+        bag_dir = None if not args.record else (
             Path(args.bag_dir) / f'{stamp}_{map_label}').resolve()
         layout = Layout(run_dir, bag_dir)
     layout.run_dir.mkdir(parents=True, exist_ok=True)
@@ -293,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     group = ProcessGroup(log_dir=layout.log_dir, append_logs=checkpoint is not None)
     group.env.update(lease.env())
     print(f'run.sh: map {args.map}, task {task!r}, {args.episodes} episodes, seed {args.seed}, '
-          f'CRM {"off" if args.no_crm else "on"}, {args.robots} robot(s), '
+          f'CRM {"on" if args.crm else "off"}, {args.robots} robot(s), '
           f'ROS domain {lease.domain_id}; outputs in {layout.run_dir}', flush=True)
     if checkpoint is not None:
         print(f'run.sh: resuming from {checkpoint} (resume {args.resumes}); the recording '
