@@ -117,7 +117,7 @@ def test_replay_topic_selection_remap_and_bad_input(ros_graph, tmp_path):
             [sys.executable, '-c', 'from sapientino_bag.replay import main; main()', *args],
             capture_output=True, text=True, timeout=60, env=ros_graph.env)
         assert result.returncode == 1 and problem in result.stderr
-        assert 'Traceback' not in result.stderr
+        assert result.stderr.startswith('replay: error: ') and 'Traceback' not in result.stderr
     assert deserialize_message(serialize_message(String(data='x')), String).data == 'x'
 
 

@@ -447,8 +447,9 @@ def main(argv: list[str] | None = None) -> None:
         player.get_logger().info(f'published {count} messages from {player.bag.path}')
 
     try:
-        # A bad bag exits 1 with 'replay: <the problem>'; Ctrl-C stops cleanly (status 0).
-        run_node('replay', lambda: make_player(args), argv[:1] + argv[cut:],
+        # A bad bag: one line 'replay: error: <file>: <problem>' and exit status 1, as every
+        # bag command (docs/sapientino_bag.md); Ctrl-C stops cleanly (status 0).
+        run_node('replay: error', lambda: make_player(args), argv[:1] + argv[cut:],
                  config_errors=(BagError,), config_status=1, spin=play,
                  close=lambda player, interrupted: player.services_executor.shutdown())
     finally:
