@@ -28,8 +28,8 @@ from crm_agent.agent_setup import (agent_summary, build_agent, initial_extent,
                                    odometry_from_message, options_from_parameters)
 from crm_agent.checkpoint import save_checkpoint
 from crm_agent.episode_resets import LockstepResets, RealtimeResets, ResetClients, robot_topic
-from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
 from crm_agent.latched_inputs import Heard, LatchedInputs
+from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
 from crm_agent.peer_return import Announcement
 from crm_agent.realtime import Drive, EpisodeEnd, LatestOdometry
 from crm_agent.realtime_learning import TickClock
