@@ -6,6 +6,7 @@ import socket
 
 from std_msgs.msg import String
 
+from sapientino_launch.process_group import ros_args
 from viewer_support import node_client, start_viewer
 
 
@@ -83,3 +84,12 @@ def test_subscribes_only_while_a_client_watches(ros_graph):
     g.spin_until(lambda: chatter.get_subscription_count() == 0, timeout=20.0,
                  what='the viewer unsubscribing after the client left')
     g.node.destroy_timer(timer)
+
+
+def test_a_port_in_use_is_one_line_and_exit_status_1(ros_graph):
+    _, address = start_viewer(ros_graph)
+    second = ros_graph.start_node('viewer_same_port', 'sapientino_viewer', 'viewer_node',
+                                  ros_args(params={'port': port_of(address)}))
+    assert second.popen.wait(60) == 1
+    log = second.log_path.read_text()
+    assert 'viewer_node: error: ' in log and 'Traceback' not in log, log

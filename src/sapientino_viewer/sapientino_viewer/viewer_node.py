@@ -30,11 +30,9 @@ import time
 from dataclasses import dataclass, field, replace
 
 import foxglove
-import rclpy
 from foxglove import Schema
 from foxglove.channels import SceneUpdateChannel
 from foxglove.websocket import Capability
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from sapientino_bag.message_definition import full_definition
@@ -42,6 +40,7 @@ from sapientino_bag.qos_profile import adapt_request_to_offers
 from sapientino_bag.recorder_node import (TakenInBatches, message_type, qos_from_rclpy,
                                           qos_to_rclpy, take_pending)
 from sapientino_bag.topic_selection import TopicSelection
+from sapientino_contract.node_main import run_node
 from sapientino_contract.q_values import ACTION_NAMES
 from sapientino_viewer.client_events import (ClientAdvertise, ClientData, ClientEvents,
                                              ClientUnadvertise)
@@ -143,11 +142,14 @@ class ViewerNode(Node):
         self.events = ClientEvents(allow_publish, self.wake.trigger)
         self.fg = foxglove.Context()
         host, port = str(param('host').value), int(param('port').value)
-        self.server = foxglove.start_server(
-            name='sapientino', host=host, port=port, context=self.fg,
-            capabilities=[Capability.ClientPublish] if allow_publish else [],
-            supported_encodings=['cdr'] if allow_publish else None,
-            server_listener=self.events)
+        try:
+            self.server = foxglove.start_server(
+                name='sapientino', host=host, port=port, context=self.fg,
+                capabilities=[Capability.ClientPublish] if allow_publish else [],
+                supported_encodings=['cdr'] if allow_publish else None,
+                server_listener=self.events)
+        except RuntimeError as error:   # foxglove's: a port in use, an address not here
+            raise OSError(f'{host}:{port}: {error}') from None
         self.address = f'ws://{host}:{self.server.port}'
         self.topics: dict[str, ForwardedTopic] = {}
         self.robots: dict[str, RobotChannels] = {}
@@ -360,22 +362,6 @@ class ViewerNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ViewerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RuntimeError, SystemError) as error:
-        # As in the recorder: a take under way when SIGINT shuts the context down.
-        if rclpy.ok() and not isinstance(error.__cause__, KeyboardInterrupt):
-            raise
-    except (OSError, ValueError) as exc:
-        print(f'viewer_node: error: {exc}', flush=True)
-        raise SystemExit(1)
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    # A port in use or a bad parameter: one line 'viewer_node: error: ...' and exit status 1.
+    run_node('viewer_node: error', ViewerNode, args, config_errors=(OSError, ValueError),
+             config_status=1, close=lambda node, interrupted: node.close())
