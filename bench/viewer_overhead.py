@@ -16,7 +16,9 @@ shared machine.
         nice -n 10 python bench/viewer_overhead.py'
 
 Cost = 1 - mean(steps/s of a mode) / mean(steps/s off); targets: idle not measurable, one client
-<= 5 % (issue 19). Prints a markdown table and writes ``<work-dir>/viewer_overhead.json``.
+<= 5 % (issue 19). On a shared machine the steps/s of equal runs spread widely (printed), so
+the script also prints the CPU all nodes spent for the same work against the runs without a
+viewer. Prints a markdown table and writes ``<work-dir>/viewer_overhead.json``.
 """
 
 from __future__ import annotations
@@ -129,14 +131,25 @@ def main(argv: list[str] | None = None) -> int:
               f'{r.get("client", {}).get("messages", "")} |')
     share = {m: statistics.mean(r['viewer_cpu_share'] for r in runs if r['mode'] == m)
              for m in ('idle', 'client')}
-    print(f'\nmean steps/s: off {mean["off"]:.1f}, idle {mean["idle"]:.1f} (cost '
-          f'{cost["idle"]:.1%}), one client {mean["client"]:.1f} (cost {cost["client"]:.1%}; '
-          f'target <= {TARGET_CLIENT:.0%}: '
-          f'{"met" if cost["client"] <= TARGET_CLIENT else "NOT met"})'
+    # The same work in every run: the CPU of all nodes (the viewer's included) per mode against
+    # the runs without a viewer is what the viewer adds, far steadier than steps/s here.
+    total = {m: statistics.mean(sum(r['cpu_s'].values()) for r in runs if r['mode'] == m)
+             for m in MODES}
+    extra_cpu = {m: round(total[m] / total['off'] - 1.0, 4) for m in ('idle', 'client')}
+    off = [r['steps_per_s'] for r in runs if r['mode'] == 'off']
+    spread = (max(off) - min(off)) / statistics.mean(off)
+    print(f'\nmean steps/s: off {mean["off"]:.1f} (runs {min(off)}..{max(off)}: spread '
+          f'{spread:.0%} of the mean), idle {mean["idle"]:.1f} (cost {cost["idle"]:.1%}), one '
+          f'client {mean["client"]:.1f} (cost {cost["client"]:.1%}; target <= '
+          f'{TARGET_CLIENT:.0%}: {"met" if cost["client"] <= TARGET_CLIENT else "NOT met"}'
+          f'{", within the spread" if abs(cost["client"]) < spread else ""})'
           f'\nviewer CPU / graph CPU: idle {share["idle"]:.1%} (its start-up included), one '
-          f'client {share["client"]:.1%}')
+          f'client {share["client"]:.1%}'
+          f'\nCPU of all nodes for the same work, against no viewer: idle '
+          f'{extra_cpu["idle"]:+.1%}, one client {extra_cpu["client"]:+.1%}')
     (work / 'viewer_overhead.json').write_text(json.dumps(
-        {'runs': runs, 'mean_steps_per_s': mean, 'cost': cost, 'viewer_cpu_share': share},
+        {'runs': runs, 'mean_steps_per_s': mean, 'cost': cost, 'viewer_cpu_share': share,
+         'extra_cpu': extra_cpu, 'off_spread': round(spread, 4)},
         indent=2))
     return 0
 

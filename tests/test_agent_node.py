@@ -335,3 +335,42 @@ def test_eval_agent_publishes_the_q_values_of_each_state_it_acts_in(ros_graph, t
                 break
         else:
             raise AssertionError(f'no odometry in order has the values {q.values}')
+
+
+def test_realtime_agent_publishes_the_q_values_it_drives_by(ros_graph, tmp_path):
+    """Real-time mode (``lockstep:=false``, sim_node in real time): every driving command has
+    its ``agent/q_values``, greedy, the scripted action of its DFA state and their argmax."""
+    from geometry_msgs.msg import Twist
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float32MultiArray
+
+    from sapientino_contract.dynamics import Action
+    from sapientino_contract.q_values import decode_q_values
+    from sapientino_launch.process_group import ros_args
+    from test_realtime_eval import scripted_checkpoint
+
+    g = ros_graph
+    checkpoint = scripted_checkpoint(tmp_path / 'scripted.pt',
+                                     {0: Action.FORWARD, 1: Action.LEFT})
+    g.start_node('sim_node', 'sapientino_sim', 'sim_node', ros_args(params={
+        'map': 'map2_easy', 'mode': 'realtime', 'rate': 20.0}))
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    q_messages = g.collect(Float32MultiArray, 'agent/q_values', qos)
+    commands = g.collect(Twist, 'cmd_vel', qos)
+    agent = g.start_node('agent_node', 'crm_agent', 'agent_node', ros_args(params={
+        'mode': 'eval', 'lockstep': False, 'checkpoint': str(checkpoint),
+        'control_period': 0.05, 'odom_timeout': 0.5, 'episodes': 1, 'max_episode_steps': 8,
+        'run_dir': str(tmp_path / 'run')}))
+    g.spin_until(lambda: g.node.count_subscribers('agent/q_values') >= 1
+                 and g.node.count_publishers('agent/q_values') >= 1, timeout=60.0,
+                 what='the q_values topic matched')
+    g.start_node('monitor_node', 'automaton_monitor', 'monitor_node', ros_args(params={
+        'task': 'blue,green', 'mode': 'realtime'}))
+    g.spin_until(lambda: not agent.alive(), timeout=90.0, what='agent_node to drive')
+    assert agent.popen.returncode == 0, agent.log_path.read_text(errors='replace')
+    g.spin_until(lambda: len(q_messages) >= 8, what='the Q-values of 8 commands')
+    driving = [m for m in commands if m.linear.x != 0.0 or m.angular.z != 0.0]
+    decoded = [decode_q_values(m.data, m.layout.data_offset) for m in q_messages]
+    assert len(decoded) == len(driving) == 8
+    assert all(q.greedy and q.action == q.best == Action.FORWARD and q.dfa_state == 0
+               for q in decoded)
