@@ -3,7 +3,7 @@
 <package format="3">
   <name>sapientino_contract</name>
   <version>0.1.0</version>
-  <description>What every Sapientino program shares: the grid map format, the robot dynamics (scalar and vectorised) and its ROS frames, the dfa/step wire format, and the start-up of a node.</description>
+  <description>What every Sapientino program shares: the grid map format, the robot dynamics (scalar and vectorised) and its ROS frames, the dfa/step and agent/q_values wire formats, and the start-up of a node.</description>
   <maintainer email="sapientino@example.com">Sapientino team</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
