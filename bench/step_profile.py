@@ -106,8 +106,8 @@ def profile_agent(map_name: str, steps: int, transition_log: bool) -> dict:
     tables = (task.next_state, task.reward)
     agent = LockstepAgent(learner, decision, True, 10**9, True, 10**6,
                           transition_log=None if log is None else log.append,
-                          map_model=MapModel(np.zeros((grid.rows, grid.cols), dtype=bool)), extent=extent,
-                          task_tables=tables)
+                          map_model=MapModel(np.zeros((grid.rows, grid.cols), dtype=bool)),
+                          extent=extent, task_tables=tables)
     monitor = EpisodeMonitor(task, 'lockstep')
     messages = []
     for k in range(steps + 1):
