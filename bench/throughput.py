@@ -474,7 +474,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f'  {label}: {row}', flush=True)
 
     add('relay', 'bare three-process relay (lockstep flow)',
-        {'steps_per_s': round(measure_relay(args.relay_steps, n_states), 1)})
+        {'label': 'relay',
+         'steps_per_s': round(measure_relay(args.relay_steps, n_states), 1)})
     common = dict(map_name=args.map, total_steps=args.steps, max_steps=args.max_episode_steps,
                   seed=args.seed)
 
@@ -529,7 +530,7 @@ def main(argv: list[str] | None = None) -> int:
                      else f'>= {required:.2f}')
             print(f'| {name} | {value:.2f} | {bound} | {"met" if met else "NOT met"} |')
     if args.out:
-        args.out.write_text(json.dumps({'rows': [dict(r, label=label) for label, r in rows],
+        args.out.write_text(json.dumps({'rows': [dict(r, what=label) for label, r in rows],
                                         'targets': checks}, indent=2))
     return 0
 
