@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import math
 
+from sapientino_contract.dynamics import DEFAULT_DYNAMICS
+
 ACTION_NAMES = ('LEFT', 'FORWARD', 'RIGHT', 'BACKWARD', 'NOP')
 N_ACTIONS = len(ACTION_NAMES)
 
 
-def action_to_twist(action: int, v_last: float, turn_deg: float = 30.0, accel: float = 0.1,
-                    dt: float = 1.0) -> tuple[float, float]:
+def action_to_twist(action: int, v_last: float, turn_deg: float = DEFAULT_DYNAMICS.turn_deg,
+                    accel: float = DEFAULT_DYNAMICS.accel,
+                    dt: float = DEFAULT_DYNAMICS.dt) -> tuple[float, float]:
     """``(linear.x m/s, angular.z rad/s)`` for ``action`` given the last odometry speed."""
     if not 0 <= int(action) < N_ACTIONS:
         raise ValueError(f'action {action} outside 0..{N_ACTIONS - 1}')

@@ -28,6 +28,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from sapientino_contract.dynamics import DEFAULT_DYNAMICS
 from sapientino_contract.features import Extent
 from sapientino_gym.action_twist import N_ACTIONS
 from sapientino_gym.graph_connection import GraphConnection
@@ -59,8 +60,9 @@ class SapientinoRosEnv(gym.Env):
 
     def __init__(self, namespace: str = '', mode: str = 'lockstep',
                  max_episode_steps: int = 500, extent=None, control_period: float = 1.0,
-                 timeout: float = 10.0, turn_deg: float = 30.0, accel: float = 0.1,
-                 dt: float = 1.0, domain_id: int | None = None) -> None:
+                 timeout: float = 10.0, turn_deg: float = DEFAULT_DYNAMICS.turn_deg,
+                 accel: float = DEFAULT_DYNAMICS.accel, dt: float = DEFAULT_DYNAMICS.dt,
+                 domain_id: int | None = None) -> None:
         if max_episode_steps < 1:
             raise ValueError(f'max_episode_steps must be at least 1, got {max_episode_steps}')
         self.max_episode_steps = max_episode_steps
@@ -111,8 +113,9 @@ class SapientinoRosVectorEnv(VectorEnv):
 
     def __init__(self, namespaces: list[str], mode: str = 'lockstep',
                  max_episode_steps: int = 500, extent=None, control_period: float = 1.0,
-                 timeout: float = 10.0, turn_deg: float = 30.0, accel: float = 0.1,
-                 dt: float = 1.0, domain_id: int | None = None,
+                 timeout: float = 10.0, turn_deg: float = DEFAULT_DYNAMICS.turn_deg,
+                 accel: float = DEFAULT_DYNAMICS.accel, dt: float = DEFAULT_DYNAMICS.dt,
+                 domain_id: int | None = None,
                  num_envs: int | None = None) -> None:
         if not namespaces:
             raise ValueError('namespaces must name at least one robot')

@@ -24,6 +24,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from sapientino_contract.dynamics import DEFAULT_DYNAMICS
 from sapientino_contract.features import Extent, yaw_from_quaternion
 from sapientino_gym.action_twist import action_to_twist
 from sapientino_gym.graph_connection import GraphConnection
@@ -41,9 +42,9 @@ MODES = ('lockstep', 'realtime')
 class Motion:
     """The robot model's step sizes, for the action-to-Twist conversion."""
 
-    turn_deg: float = 30.0
-    accel: float = 0.1
-    dt: float = 1.0
+    turn_deg: float = DEFAULT_DYNAMICS.turn_deg
+    accel: float = DEFAULT_DYNAMICS.accel
+    dt: float = DEFAULT_DYNAMICS.dt
 
 
 @dataclass(frozen=True)
