@@ -4,7 +4,8 @@ An adapter: it declares parameters (:mod:`crm_agent.agent_options`), converts me
 wires subscriptions, service clients and timers to the cores -- the lockstep episodes in
 :mod:`crm_agent.lockstep`, the real-time episodes in :mod:`crm_agent.realtime`, the start-up
 decisions in :mod:`crm_agent.agent_setup`, the learning in :mod:`crm_agent.learner` and the
-run's outputs in :mod:`crm_agent.run_report`. Protocol: docs/interfaces.md; parameters and
+run's outputs in :mod:`crm_agent.run_outputs`; real-time driving in
+:mod:`crm_agent.realtime_driver`. Protocol: docs/interfaces.md; parameters and
 outputs: docs/crm_agent.md.
 
 Per robot namespace ``ns`` (parameter ``robots``; ``''`` = the node's own namespace) it
@@ -25,18 +26,19 @@ import time
 import torch
 
 from crm_agent.agent_options import ConfigError
-from crm_agent.agent_setup import (agent_summary, build_agent, initial_extent,
-                                   odometry_from_message, options_from_parameters)
-from crm_agent.checkpoint import save_checkpoint
+from crm_agent.agent_setup import (build_agent, initial_extent, odometry_from_message,
+                                   options_from_parameters)
 from crm_agent.episode_resets import LockstepResets, RealtimeResets, ResetClients, robot_topic
 from crm_agent.latched_inputs import Heard, LatchedInputs
 from crm_agent.lockstep import Act, EpisodeOver, Phase, RobotLockstep
 from crm_agent.peer_return import Announcement
 from crm_agent.q_value_publisher import QValuePublisher
-from crm_agent.realtime import Drive, EpisodeEnd, LatestOdometry
+from crm_agent.realtime import LatestOdometry
+from crm_agent.realtime_driver import DriverPort, RealtimeDriver, not_holding
 from crm_agent.realtime_learning import TickClock
 from crm_agent.reset_gate import PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S, ResetGate
-from crm_agent.run_report import episode_row, evaluation_row_from_greedy
+from crm_agent.run_outputs import RunOutputs
+from crm_agent.start_conditions import missing_inputs
 from crm_agent.twist import action_to_twist
 from sapientino_contract.dfa_step import decode_dfa_step
 from sapientino_contract.node_main import run_node
@@ -74,11 +76,12 @@ class AgentNode(Node):
         self.robot_names = o.robot_names
         self.inputs = LatchedInputs(initial_extent(o, self.checkpoint), o.v_max,
                                     self.config.gamma)   # the task and the map, once heard
-        self.map_model = self.learner = self.agent = self.realtime = self.report = None
+        self.learner = self.agent = self.realtime = self.report = None
+        self.outputs: RunOutputs | None = None        # once built
+        self.driver: RealtimeDriver | None = None     # once built, real time
         self.resets: LockstepResets | RealtimeResets | None = None   # once built
-        self.done, self.exit_code, self.aborted, self.start_env_steps = False, 0, 0, 0
+        self.done, self.exit_code, self.aborted = False, 0, 0
         self.reset_gate = ResetGate(PEER_RETURN_GRACE_S, STALE_STEP_DRAIN_S)
-        self._transition_file = None
         self.robots = {name: RobotLockstep(name) for name in self.robot_names}
         self.progress_at = {name: time.monotonic() for name in self.robot_names}
         self.cmd_pubs, self.reset_clients, self.dfa_reset_clients = {}, {}, {}
@@ -105,6 +108,7 @@ class AgentNode(Node):
                     (OccupancyGrid, 'map', self.on_map, LATCHED_QOS)):
                 self.subscriptions_.append(self.create_subscription(
                     msg_type, _topic(name, topic), lambda m, n=name, c=callback: c(n, m), qos))
+        self.clients = ResetClients(self.dfa_reset_clients, self.reset_clients, Trigger.Request)
         self.setup_timer = self.create_timer(0.2, self.try_start)
         self.watchdog = self.create_timer(1.0, self.check_progress)
         self.control_timer = None
@@ -160,28 +164,14 @@ class AgentNode(Node):
             self.start_episode(robot)
 
     def try_start(self) -> None:
-        """Build the learner once the task, the extent and the services are known.
-
-        Lockstep needs every robot's ``dfa/reset`` and ``reset``. Real-time mode needs
-        ``dfa/reset`` (the first episode starts a new task episode, whatever a previous run left
-        in the monitor) and the monitor's latched ``dfa/state``: once that old value is in, the
-        state published after the reset is the only newer one.
-        """
+        """Build the learner once the task, the extent and the services are known
+        (:mod:`crm_agent.start_conditions`)."""
         inputs = self.inputs
         if self.agent is not None or self.done or inputs.description is None or not inputs.extent:
             return
-        missing = []
-        for name in self.robot_names:
-            services = [self.dfa_reset_clients[name]]
-            if self.o.lockstep or self.o.episode_reset == 'service':
-                services.append(self.reset_clients[name])
-            missing += [f'service {c.srv_name}' for c in services if not c.service_is_ready()]
-            if not self.o.lockstep and name not in self.latest_dfa_state:
-                missing.append(f'topic {_topic(name, "dfa/state")}')
-            # The walls of the map the robot is really on, when a map publisher exists (a
-            # checkpoint's map model must not win because it was there first).
-            if not inputs.map_seen and self.count_publishers(_topic(name, 'map')) > 0:
-                missing.append(f'topic {_topic(name, "map")}')
+        missing = missing_inputs(self.robot_names, self.o.lockstep, self.o.episode_reset,
+                                 self.clients, self.latest_dfa_state, inputs.map_seen,
+                                 self.count_publishers)
         if missing:
             self.get_logger().info(f'waiting for {", ".join(missing)}',
                                    throttle_duration_sec=WARN_PERIOD_S)
@@ -197,10 +187,7 @@ class AgentNode(Node):
             for name in self.robot_names:
                 self.start_episode(name)
         else:
-            for name in self.robot_names:
-                self.realtime.on_dfa_state(name, self.latest_dfa_state[name])
-                self.resets.begin(name, self.o.episode_reset)
-            self.done = self.done or self.realtime.done
+            self.done = self.driver.begin(self.latest_dfa_state) or self.done
             self.control_timer = self.create_timer(self.o.control_period, self.on_control)
 
     def _build(self) -> None:
@@ -210,17 +197,22 @@ class AgentNode(Node):
         for level, text in run.notes:
             {'info': self.get_logger().info, 'warning': self.get_logger().warning,
              'error': self.get_logger().error}[level](text)
-        self.learner, self.map_model, self.report = run.learner, run.map_model, run.report
+        self.learner, self.report = run.learner, run.report
         self.agent, self.realtime = run.lockstep, run.realtime
-        self._transition_file = run.transition_file
-        self.start_env_steps = self.learner.env_steps
-        clients = ResetClients(self.dfa_reset_clients, self.reset_clients, Trigger.Request)
+        self.outputs = RunOutputs(self.o, run, inputs, self.checkpoint, self.clock,
+                                  self.get_logger().info)
         warn = functools.partial(self._warn, error=True)
         if self.o.lockstep:
-            self.resets = LockstepResets(self.robots, self.reset_gate, clients, self.progress_at,
-                                         warn, self._advance)
+            self.resets = LockstepResets(self.robots, self.reset_gate, self.clients,
+                                         self.progress_at, warn, self._advance)
         else:
-            self.resets = RealtimeResets(self.realtime, clients, warn)
+            self.resets = RealtimeResets(self.realtime, self.clients, warn)
+            port = DriverPort(self._publish, lambda name: self.cmd_pubs[name].publish(Twist()),
+                              self._warn, self.get_logger().info,
+                              lambda name: self.reset_clients[name].service_is_ready(),
+                              lambda name: self.resume_services[name].srv_name)
+            self.driver = RealtimeDriver(self.o, self.realtime, self.outputs, self.resets,
+                                         self.clock, port)
 
     # -- lockstep episodes --------------------------------------------------------------------
 
@@ -309,35 +301,7 @@ class AgentNode(Node):
                               robot.greedy or not self.o.train)
 
     def _episode_over(self, row: dict) -> None:
-        report, learner = self.report, self.learner
-        report.episode(row)
-        if row['greedy'] and self.o.train:
-            recent = report.greedy_rows[-max(self.o.eval_episodes, 1):]
-            report.evaluation(evaluation_row_from_greedy(
-                recent, self.finished_train, learner.env_steps, learner.updates))
-        elif not row['greedy']:
-            every = self.o.checkpoint_every
-            if every and self.finished_train % every == 0:
-                self.save()
-        sps = (learner.env_steps - self.start_env_steps) / max(report.elapsed, 1e-9)
-        report.episode_progress(row, self.o.episodes, len(learner.buffer), sps)
-        if not self.o.lockstep and self.o.train:
-            timing = self.clock.summary()
-            self.get_logger().info(
-                f"control: {timing['control_ticks']} ticks, {timing['missed_deadlines']} "
-                f"missed deadlines ({timing['missed_deadlines_after_learning']} after "
-                f"learning), longest interval {timing['max_tick_interval_s']} s, "
-                f"{learner.updates} updates")
-        report.scalar('charts/SPS', sps, learner.env_steps)
-        if learner.last_update is not None:
-            report.scalar('losses/td_loss', learner.last_update.td_loss, learner.env_steps)
-
-    @property
-    def finished_train(self) -> int:
-        """Training episodes finished (lockstep or real time)."""
-        if self.o.lockstep:
-            return self.agent.finished_train
-        return self.realtime.schedule.finished_train
+        self.outputs.episode_over(row)
 
     def check_progress(self) -> None:
         """Lockstep watchdog: a robot waiting too long for a step gets its episode restarted."""
@@ -360,91 +324,20 @@ class AgentNode(Node):
     # -- real-time driving (eval mode, lockstep:=false) ---------------------------------------
 
     def on_control(self) -> None:
-        now = time.monotonic()
-        self.clock.start(now)
-        for name in self.robot_names:
-            try:
-                decision = self.realtime.control(name, now, self.o.odom_timeout)
-                if isinstance(decision, Drive):
-                    self._publish(name, decision.action, decision.v_last)
-                    continue
-                self.cmd_pubs[name].publish(Twist())
-                if isinstance(decision, EpisodeEnd):
-                    self._realtime_episode_end(decision)
-                elif decision.reason == 'waiting':
-                    self._warn(f'robot {name!r}: no fresh odometry (or DFA state): holding '
-                               f'still')
-            except Exception as error:
-                self._warn(f'robot {name!r}: control failed ({error!r})', error=True)
-                self.cmd_pubs[name].publish(Twist())
-        if self.o.train and not self.done:
-            # Every command of this tick is out: learn in what is left of the period.
-            learner = self.learner
-            self.clock.learn(learner.updates_due, lambda: learner.train_due(max_updates=1),
-                             time.monotonic)
-
-    def _realtime_episode_end(self, end: EpisodeEnd) -> None:
-        learner, schedule = self.learner, self.realtime.schedule
-        number = schedule.finished_greedy if end.greedy else schedule.finished_train
-        row = episode_row(number, end.robot, learner.env_steps, learner.updates, end.length,
-                          float('nan') if end.episode_return is None else end.episode_return,
-                          end.success, 0.0 if end.greedy else learner.epsilon, end.greedy,
-                          self.report.elapsed)
-        self._episode_over(row)
-        name = end.robot
-        then = self.realtime.after_episode(name, self.o.episode_reset,
-                                           self.reset_clients[name].service_is_ready())
-        if then == 'hold':
-            self.get_logger().info(
-                f'robot {name!r}: episode over; holding still until '
-                f'{self.resume_services[name].srv_name} is called (std_srvs/Trigger)')
-        elif then in ('reset', 'continue'):
-            self.resets.start(name, move=then == 'reset')
-        self.done = self.done or self.realtime.done
+        self.done = self.driver.tick(time.monotonic(), self.done) or self.done
 
     def on_resume(self, name: str, response: Trigger.Response) -> Trigger.Response:
         """An operator put the robot where its next episode starts (``hold``)."""
-        if self.realtime is None or not self.realtime.resume(name):
-            response.success = False
-            response.message = f'robot {name!r} is not holding between episodes'
+        if self.driver is None:
+            response.success, response.message = False, not_holding(name)
             return response
-        self.resets.start(name, move=False)
-        response.success, response.message = True, f'robot {name!r}: next episode started'
+        response.success, response.message = self.driver.resume(name)
         self.done = self.done or self.realtime.done
         return response
 
-    # -- the end ------------------------------------------------------------------------------
-
-    def save(self):
-        if self.learner is None or not self.o.run_dir or not self.o.train:
-            return None
-        return save_checkpoint(
-            self.report.run_dir / 'checkpoints' / 'last.pt', self.learner,
-            self.inputs.description, self.inputs.extent,
-            metadata={'source': 'agent_node', 'crm': self.o.crm, 'robots': self.robot_names,
-                      'episodes': self.learner.episodes,
-                      'schedule': self.agent.schedule_state() if self.agent else None},
-            include_buffer=self.o.save_buffer, map_model=self.map_model,
-            dynamics=self.o.dynamics)
-
     def finish(self, interrupted: bool = False) -> dict:
         """Save the checkpoint, write summary.json and the learning curve (no ROS needed)."""
-        path = self.save() if self.o.train else None
-        if path is None and self.checkpoint is not None:
-            path = self.checkpoint.path
-        episodes = self.finished_train if self.o.train else len(self.report.greedy_rows)
-        misaligned = self.agent.misaligned if self.o.lockstep else self.realtime.misaligned
-        summary = agent_summary(self.o, self.report, self.learner, self.inputs.description,
-                                episodes, misaligned, self.aborted, self.agent.peer_restarts,
-                                self.start_env_steps, interrupted, path)
-        if not self.o.lockstep:
-            summary['control'] = self.clock.summary()
-            summary['dropped_records'] = self.realtime.dropped_records
-        if self._transition_file is not None:
-            self._transition_file.close()
-            self._transition_file = None
-        self.report.finish(summary, f'agent_node {self.o.mode}: {summary["task"]}')
-        return summary
+        return self.outputs.finish(interrupted, self.aborted)
 
 
 def _spin(node: AgentNode, stop_requested) -> None:
