@@ -108,7 +108,8 @@ class AgentNode(Node):
                     (OccupancyGrid, 'map', self.on_map, LATCHED_QOS)):
                 self.subscriptions_.append(self.create_subscription(
                     msg_type, _topic(name, topic), lambda m, n=name, c=callback: c(n, m), qos))
-        self.clients = ResetClients(self.dfa_reset_clients, self.reset_clients, Trigger.Request)
+        self.episode_clients = ResetClients(self.dfa_reset_clients, self.reset_clients,
+                                            Trigger.Request)   # (Node.clients is rclpy's)
         self.setup_timer = self.create_timer(0.2, self.try_start)
         self.watchdog = self.create_timer(1.0, self.check_progress)
         self.control_timer = None
@@ -170,7 +171,7 @@ class AgentNode(Node):
         if self.agent is not None or self.done or inputs.description is None or not inputs.extent:
             return
         missing = missing_inputs(self.robot_names, self.o.lockstep, self.o.episode_reset,
-                                 self.clients, self.latest_dfa_state, inputs.map_seen,
+                                 self.episode_clients, self.latest_dfa_state, inputs.map_seen,
                                  self.count_publishers)
         if missing:
             self.get_logger().info(f'waiting for {", ".join(missing)}',
@@ -203,10 +204,10 @@ class AgentNode(Node):
                                   self.get_logger().info)
         warn = functools.partial(self._warn, error=True)
         if self.o.lockstep:
-            self.resets = LockstepResets(self.robots, self.reset_gate, self.clients,
+            self.resets = LockstepResets(self.robots, self.reset_gate, self.episode_clients,
                                          self.progress_at, warn, self._advance)
         else:
-            self.resets = RealtimeResets(self.realtime, self.clients, warn)
+            self.resets = RealtimeResets(self.realtime, self.episode_clients, warn)
             port = DriverPort(self._publish, lambda name: self.cmd_pubs[name].publish(Twist()),
                               self._warn, self.get_logger().info,
                               lambda name: self.reset_clients[name].service_is_ready(),
