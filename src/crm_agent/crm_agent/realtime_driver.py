@@ -18,6 +18,8 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
+import numpy as np
+
 from crm_agent.agent_options import AgentOptions
 from crm_agent.episode_resets import RealtimeResets
 from crm_agent.realtime import Drive, EpisodeEnd, RealtimeAgent
@@ -105,6 +107,13 @@ class RealtimeDriver:
                 f'{self.port.resume_service(name)} is called (std_srvs/Trigger)')
         elif then in ('reset', 'continue'):
             self.resets.start(name, move=then == 'reset')
+
+    def acted_from(self, name: str) -> tuple[np.ndarray, int, bool]:
+        """What ``name``'s latest action was chosen from: its features, its DFA state, and
+        whether it was greedy (:mod:`crm_agent.q_value_publisher`)."""
+        robot = self.realtime.robots[name]
+        features, u, _ = robot.last
+        return features, u, robot.greedy or not self.o.train
 
     def resume(self, name: str) -> tuple[bool, str]:
         """An operator put the robot where its next episode starts (``hold``): (started, the
