@@ -42,7 +42,8 @@ def test_observation_equals_the_agents_features_on_real_simulator_steps():
         for _ in range(60):
             action = int(rng.integers(len(SimAction)))
             sim.step(*action_command(sim.dyn, sim.state, action))
-            msg = SimNode._odometry(SimpleNamespace(sim=sim), _stamp(sim.sim_time_ns))
+            msg = SimNode._odometry(SimpleNamespace(sim=sim, _odom_msg=None),
+                                   _stamp(sim.sim_time_ns))
             odom = odometry_of(msg)
             gym = observation(odom.x, odom.y, odom.yaw, odom.v, dfa_state=0, n_states=2,
                               extent=extent)
