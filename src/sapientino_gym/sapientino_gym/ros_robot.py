@@ -85,10 +85,11 @@ class RosRobot:
         self.description: dict | None = None
         self.map_extent: Extent | None = None
         self.extent = extent
-        node.create_subscription(OdometryMsg, self.topic('odom'), self._on_odom,
-                                 STEP_QOS if mode == 'lockstep' else REALTIME_ODOM_QOS)
-        node.create_subscription(Float64MultiArray, self.topic('dfa/step'), self._on_step,
-                                 STEP_QOS)
+        self.odom_sub = node.create_subscription(
+            OdometryMsg, self.topic('odom'), self._on_odom,
+            STEP_QOS if mode == 'lockstep' else REALTIME_ODOM_QOS)
+        self.step_sub = node.create_subscription(Float64MultiArray, self.topic('dfa/step'),
+                                                 self._on_step, STEP_QOS)
         node.create_subscription(String, self.topic('dfa/description'), self._on_description,
                                  LATCHED_QOS)
         node.create_subscription(OccupancyGrid, self.topic('map'), self._on_map, LATCHED_QOS)
@@ -141,6 +142,12 @@ class RosRobot:
         if self.mode == 'lockstep':
             g.wait_until(self.robot_reset.service_is_ready, self.timeout,
                          f'service {self.topic("reset")} (sim_node with mode:=lockstep)')
+            # Step 0 follows the first reset at once: this side's readers must be matched by
+            # then (discovery is not symmetric: the publishers may see us first).
+            g.wait_until(lambda: self.odom_sub.get_publisher_count() > 0, self.timeout,
+                         f'publisher of {self.topic("odom")} matched (the robot)')
+            g.wait_until(lambda: self.step_sub.get_publisher_count() > 0, self.timeout,
+                         f'publisher of {self.topic("dfa/step")} matched (monitor_node)')
         # A service answers only a client whose response reader it has discovered; let the
         # servers discover this process's readers before the first call (once, at connection).
         g.spin_for(0.5)
