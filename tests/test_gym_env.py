@@ -30,13 +30,16 @@ def start_robot(g, namespace='', map_name='map1_easy', task='blue', mode='lockst
 def test_passes_gymnasiums_checker_and_rewards_come_from_the_monitor(ros_graph):
     g = ros_graph
     start_robot(g)
-    records = []
-    g.node.create_subscription(Float64MultiArray, 'dfa/step',
-                               lambda m: records.append(StepRecord.from_array(m.data)), 100)
     env = gym.make('SapientinoRos-v0', max_episode_steps=30, timeout=60.0,
                    domain_id=g.lease.domain_id)
     try:
         check_env(env.unwrapped, skip_render_check=True)
+        # Subscribed only now (this node is not spun while the env runs, so the checker's
+        # records would fill its queue) and matched before the episode starts.
+        records = []
+        g.wait_matched(g.node.create_subscription(
+            Float64MultiArray, 'dfa/step', lambda m: records.append(StepRecord.from_array(m.data)),
+            100))
         obs, info = env.reset(seed=1)
         assert env.observation_space.contains(obs)
         assert obs[6:].tolist() == [1.0, 0.0]           # task 'blue': 2 DFA states, initial
