@@ -113,14 +113,22 @@ def run_relay() -> None:
         rclpy.try_shutdown()
 
 
-def drive_lockstep(domain_id: int, steps: int, timeout: float = 60.0) -> float:
-    """Client side: lockstep steps/s against whatever answers cmd_vel on ``domain_id``."""
+def drive_lockstep(domain_id: int, steps: int, timeout: float = 60.0, reply: str = 'colour',
+                   probe: bool = False) -> float:
+    """Client side: lockstep steps/s against whatever answers cmd_vel on ``domain_id``.
+
+    A step ends when both ``odom`` and the ``reply`` topic (``colour``, or ``dfa/step`` behind a
+    monitor) have answered it. ``probe``: before counting, send commands until a first reply
+    comes back and drain what they left in flight (a relay behind another relay must have
+    matched the middle hop too, which discovery on this side does not show).
+    """
     import rclpy
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import String
+    from std_msgs.msg import Float64MultiArray, String
 
+    reply_type = {'colour': String, 'dfa/step': Float64MultiArray}[reply]
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = rclpy.create_node('bench_client', context=context)
@@ -128,10 +136,10 @@ def drive_lockstep(domain_id: int, steps: int, timeout: float = 60.0) -> float:
     executor.add_node(node)
     qos = _step_qos()
     odom: list = []
-    colour = [0]
+    replies = [0]
     node.create_subscription(Odometry, 'odom', odom.append, qos)
-    node.create_subscription(String, 'colour', lambda _m: colour.__setitem__(0, colour[0] + 1),
-                             qos)
+    node.create_subscription(reply_type, reply,
+                             lambda _m: replies.__setitem__(0, replies[0] + 1), qos)
     cmd = node.create_publisher(Twist, 'cmd_vel', qos)
     rng = np.random.default_rng(0)
     turn = math.radians(30.0)
@@ -150,12 +158,24 @@ def drive_lockstep(domain_id: int, steps: int, timeout: float = 60.0) -> float:
         msg.angular.z = turn if action == 0 else -turn if action == 2 else 0.0
         msg.linear.x = v_last + (0.1 if action == 1 else -0.1 if action == 3 else 0.0)
         cmd.publish(msg)
-        spin_until(lambda: len(odom) >= k and colour[0] >= k, f'step {k}')
+        spin_until(lambda: len(odom) >= k and replies[0] >= k, f'step {k}')
 
     try:
         spin_until(lambda: cmd.get_subscription_count() >= 1
                    and node.count_publishers('odom') >= 1
-                   and node.count_publishers('colour') >= 1, 'discovery')
+                   and node.count_publishers(reply) >= 1, 'discovery')
+        if probe:
+            deadline = time.monotonic() + timeout
+            while replies[0] == 0:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f'no {reply} after the probe commands')
+                cmd.publish(Twist())
+                executor.spin_once(timeout_sec=0.2)
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            odom.clear()
+            replies[0] = 0
         warmup = 50
         for k in range(1, warmup + 1):
             one_step(k)

@@ -39,18 +39,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'bench'))
 
 from robots_bench import stop  # noqa: E402  (bench/ is not a package)
+from sim_bench import _step_qos, drive_lockstep  # noqa: E402
 
-STEP_DEPTH = 100
 NO_LEARNING = 'learning_starts:=1000000000'
 
 
 # -- the three-process relay ------------------------------------------------------------------
-
-def _step_qos():
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(depth=STEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-
 
 def run_monitor_relay(n_states: int) -> None:
     """Every ``colour`` answered with one ``dfa/step`` of the monitor's size (no DFA)."""
@@ -86,70 +80,7 @@ def run_monitor_relay(n_states: int) -> None:
 
 def drive_relay(domain_id: int, steps: int, timeout: float = 60.0) -> float:
     """Client of the three-process relay: lockstep steps/s (cmd_vel -> odom + dfa/step)."""
-    import rclpy
-    from geometry_msgs.msg import Twist
-    from nav_msgs.msg import Odometry
-    from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import Float64MultiArray
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = rclpy.create_node('bench_client', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    qos = _step_qos()
-    odom: list = []
-    records = [0]
-    node.create_subscription(Odometry, 'odom', odom.append, qos)
-    node.create_subscription(Float64MultiArray, 'dfa/step',
-                             lambda _m: records.__setitem__(0, records[0] + 1), qos)
-    cmd = node.create_publisher(Twist, 'cmd_vel', qos)
-    rng = np.random.default_rng(0)
-    turn = math.radians(30.0)
-
-    def spin_until(condition, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f'relay: timed out waiting for {what}')
-            executor.spin_once(timeout_sec=0.1)
-
-    def one_step(k: int) -> None:
-        msg = Twist()
-        action = int(rng.integers(0, 5))
-        v_last = odom[-1].twist.twist.linear.x if odom else 0.0
-        msg.angular.z = turn if action == 0 else -turn if action == 2 else 0.0
-        msg.linear.x = v_last + (0.1 if action == 1 else -0.1 if action == 3 else 0.0)
-        cmd.publish(msg)
-        spin_until(lambda: len(odom) >= k and records[0] >= k, f'step {k}')
-
-    try:
-        spin_until(lambda: cmd.get_subscription_count() >= 1
-                   and node.count_publishers('odom') >= 1
-                   and node.count_publishers('dfa/step') >= 1, 'discovery')
-        # The monitor relay must have matched the relay's colour publisher too: one probe step.
-        deadline = time.monotonic() + timeout
-        while records[0] == 0:
-            if time.monotonic() > deadline:
-                raise RuntimeError('relay: no dfa/step after the probe commands')
-            cmd.publish(Twist())
-            executor.spin_once(timeout_sec=0.2)
-        # Drain what the probes left in flight, then count from zero.
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        odom.clear()
-        records[0] = 0
-        for k in range(1, 51):   # warm-up
-            one_step(k)
-        start = time.perf_counter()
-        for k in range(51, 51 + steps):
-            one_step(k)
-        return steps / (time.perf_counter() - start)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    return drive_lockstep(domain_id, steps, timeout, reply='dfa/step', probe=True)
 
 
 def measure_relay(steps: int, n_states: int) -> float:
