@@ -80,6 +80,10 @@ def test_lockstep_records_reset_and_latched_topics(ros_graph):
     assert states[-1].data == task.dfa.accepting[0]
 
     # Reset: new episode, state back to initial, step indices from 0 again.
+    history = g.collect(Int32, 'dfa/state', QoSProfile(
+        depth=50, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    g.spin_until(lambda: history, what='the latched state, again')
     response = g.call(reset, Trigger.Request())
     assert json.loads(response.message) == {'episode': 2}
     g.spin_until(lambda: states[-1].data == task.initial, what='dfa/state reset')
@@ -90,6 +94,11 @@ def test_lockstep_records_reset_and_latched_topics(ros_graph):
     assert [(r.episode, r.step, r.u, r.result.u_next) for r in records] == [
         (2, 0, 0, 1), (2, 1, 1, 1), (2, 2, 1, 1)]
     g.spin_until(lambda: states[-1].data == 1, what='dfa/state follows the steps')
+    # Published at the reset and when a step changes the state, not at the two steps that
+    # stay in state 1; a second reset is the sync point.
+    g.call(reset, Trigger.Request())
+    g.spin_until(lambda: len(history) >= 4, what='dfa/state of the second reset')
+    assert [m.data for m in history] == [task.dfa.accepting[0], task.initial, 1, task.initial]
     g.check_alive()  # malformed events did not kill the node
 
 

@@ -16,6 +16,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Int32
+from std_srvs.srv import Trigger
 
 from sapientino_bag.bag_reader import BagReader
 from sapientino_launch.process_group import ros_args
@@ -46,6 +47,7 @@ def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
     odom = g.collect(Odometry, 'odom', STEP_QOS)
     states = g.collect(Int32, 'dfa/state', LATCHED_QOS)
     cmd = g.node.create_publisher(Twist, 'cmd_vel', STEP_QOS)
+    reset = g.node.create_client(Trigger, 'dfa/reset')
     g.spin_until(lambda: g.node.count_publishers('dfa/state') >= 1 and states,
                  timeout=60.0, what='dfa/state latched')
     viewer, address = start_viewer(g)
@@ -65,6 +67,10 @@ def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
         cmd.publish(msg)
         sent.append((msg.linear.x, msg.angular.z))
         g.spin_until(lambda: len(odom) >= i + 1, what=f'odometry of step {i + 1}')
+    # dfa/state is latched and published when the state changes and at every reset: two
+    # resets give the client its three messages (the latched one and two more).
+    for _ in range(2):
+        assert g.call(reset, Trigger.Request()).success
     g.spin_until(lambda: client.popen.poll() is not None, timeout=40.0,
                  what='the Foxglove client receiving 3 messages of each topic')
     assert client.popen.returncode == 0, client.log_path.read_text()[-3000:]

@@ -153,7 +153,10 @@ class MonitorNode(Node):
                 f'{sorted(colours)}): those steps can never happen')
 
     def _publish_state(self) -> None:
-        self.state_pub.publish(Int32(data=self.monitor.dfa_state))
+        """``dfa/state`` is published at start-up, at every reset and when a step changes the
+        state (not at every step: it is latched, the last value is what a late joiner gets)."""
+        self._published_state = self.monitor.dfa_state
+        self.state_pub.publish(Int32(data=self._published_state))
 
     def on_map_markers(self, msg: MarkerArray) -> None:
         colours = {m.ns for m in msg.markers if m.action == Marker.ADD and m.ns}
@@ -180,7 +183,8 @@ class MonitorNode(Node):
                 return
             self.step_pub.publish(step_message(record))
             self.reward_pub.publish(Float64(data=record.result.reward))
-            self._publish_state()
+            if self.monitor.dfa_state != self._published_state:
+                self._publish_state()   # latched: a step that stays in its state adds nothing
         except Exception as error:  # never die of a message
             self.get_logger().error(f'colour message {msg.data[:40]!r} dropped: {error!r}',
                                     throttle_duration_sec=WARN_PERIOD_S)
