@@ -16,10 +16,11 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.records import Message
+from std_srvs.srv import Trigger
 
 from sapientino_bag.bag_reader import BagReader
-from std_srvs.srv import Trigger
-from test_recorder_node import wait_recorded
+from sapientino_bag.mcap_scan import McapScan
 
 ROOT = Path(__file__).resolve().parents[1]
 # Topics every ROS node publishes on its own: a fresh recorder also hears the replay's and its
@@ -124,8 +125,30 @@ def finished(ros_graph, proc) -> None:
     ros_graph.group.processes.remove(proc)
 
 
+def recorded_counts(path: Path) -> dict[str, int]:
+    """Messages per topic in the chunks flushed to ``path``'s MCAP files so far."""
+    counts: dict[str, int] = {}
+    for file in sorted(path.glob('*.mcap')):
+        scan = McapScan(file)
+        for record in scan.records():
+            if isinstance(record, Message):
+                topic = scan.channels[record.channel_id].topic
+                counts[topic] = counts.get(topic, 0) + 1
+    return counts
+
+
+def wait_recorded_topics(ros_graph, output: Path, expected: dict[str, list[bytes]],
+                         timeout: float = 30.0) -> None:
+    """Until every expected topic has its messages on disk. A total count is not enough:
+    the live nodes' own ``/rosout`` and ``/parameter_events`` add to it."""
+    def done() -> bool:
+        counts = recorded_counts(output) if output.exists() else {}
+        return all(counts.get(topic, 0) >= len(datas) for topic, datas in expected.items())
+    ros_graph.spin_until(done, timeout, f'the expected messages of every topic in {output}')
+
+
 def replay_into_recorder(ros_graph, bag: Path, output: Path, name: str, replay_args=(),
-                         expected_count: int = 0, stop_when=None,
+                         expected: dict[str, list[bytes]] | None = None, stop_when=None,
                          recorder_params=({},)) -> BagReader:
     """Play ``bag`` into a fresh recorder (all topics) writing ``output``; returns that bag.
 
@@ -160,8 +183,8 @@ def replay_into_recorder(ros_graph, bag: Path, output: Path, name: str, replay_a
     assert player.popen.returncode == 0, player.log_path.read_text(errors='replace')
     finished(ros_graph, player)
     for out, recorder in zip(outputs, recorders):
-        if expected_count:
-            wait_recorded(ros_graph, out, expected_count)
+        if expected:
+            wait_recorded_topics(ros_graph, out, expected)
         recorder.popen.send_signal(signal.SIGINT)
         assert recorder.popen.wait(20) == 0
         finished(ros_graph, recorder)

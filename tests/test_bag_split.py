@@ -48,7 +48,7 @@ def test_split_series_and_their_later_files_keep_the_latched_state(ros_graph, ru
     plain_path, repeat_path = tmp_path / 'split', tmp_path / 'split_1'
     replay_into_recorder(ros_graph, run_sh_bag, plain_path, 'split', [
         '--start-offset', f'{offset:.9f}', '--duration', f'{(end - start) / 1e9:.9f}'],
-        sum(map(len, expected.values())),
+        expected,
         recorder_params=({'max_bag_duration': 2.5},
                          {'max_bag_duration': 2.5, 'repeat_transient_local': 'true'}))
     for series in (plain_path, repeat_path):
@@ -83,6 +83,6 @@ def test_split_series_and_their_later_files_keep_the_latched_state(ros_graph, ru
     state = later.latched_state(later.latched_topics, later.metadata.starting_time_ns)
     expected_later = by_topic(state + [m for m in own if m not in state])
     replayed = replay_into_recorder(ros_graph, later.path, tmp_path / 'from_later', 'later', [],
-                                    sum(map(len, expected_later.values())))
+                                    expected_later)
     assert set(LATCHED_TASK) <= set(expected_later)
     assert_same_messages(expected_later, replayed)

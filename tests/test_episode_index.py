@@ -141,7 +141,7 @@ def test_replay_one_episode_of_a_run_sh_bag(ros_graph, run_sh_bag, tmp_path):
     expected = expected_window(bag, window.start_ns, window.end_ns)
     assert len(expected['/dfa/step']) == second.steps + 1
     replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'episode',
-                                    ['--episode', '2'], sum(map(len, expected.values())))
+                                    ['--episode', '2'], expected)
     assert_same_messages(expected, replayed)
 
 
@@ -154,7 +154,7 @@ def test_replay_the_successful_episodes_of_the_sample(ros_graph, tmp_path):
     expected = expected_window(bag, window.start_ns, window.end_ns)
     replayed = replay_into_recorder(ros_graph, SAMPLE, tmp_path / 'out', 'successful',
                                     ['--successful', '--rate', '4'],
-                                    sum(map(len, expected.values())))
+                                    expected)
     assert_same_messages(expected, replayed)
     steps = [m for m in replayed.decoded(['/dfa/step'])]
     assert {int(msg.data[0]) for _, msg in steps} == {3}

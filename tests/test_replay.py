@@ -129,7 +129,7 @@ def test_a_run_sh_bag_replays_every_message(ros_graph, run_sh_bag, tmp_path):
     assert any(first[t] > bag.metadata.starting_time_ns for t in ('/map', '/dfa/description'))
     expected = by_topic(bag.messages())
     replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'all',
-                                    ['--rate', '4'], bag.metadata.message_count)
+                                    ['--rate', '4'], expected)
     assert_same_messages(expected, replayed)
     assert sum(map(len, expected.values())) == bag.metadata.message_count > 300
 
@@ -145,7 +145,7 @@ def test_a_run_sh_bag_window_replays_every_message_of_it(ros_graph, run_sh_bag, 
     replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'window',
                                     ['--start-offset', f'{offset:.9f}',
                                      '--duration', f'{duration:.9f}'],
-                                    sum(map(len, expected.values())))
+                                    expected)
     assert_same_messages(expected, replayed)
 
 
@@ -159,7 +159,7 @@ def test_a_run_sh_bag_replays_selected_topics_from_an_offset(ros_graph, run_sh_b
     assert set(expected) == set(topics)
     replayed = replay_into_recorder(ros_graph, run_sh_bag, tmp_path / 'out', 'topics',
                                     ['--start-offset', f'{offset:.9f}', '--topics', *topics],
-                                    sum(map(len, expected.values())))
+                                    expected)
     assert_same_messages(expected, replayed)
 
 
