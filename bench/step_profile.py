@@ -7,9 +7,11 @@ its serialisation and rclpy's own overhead, not the network):
 * ``sim_node``: ``on_cmd_vel`` = command conversion, the simulator step, building the
   ``Odometry`` and publishing odom + colour + clock;
 * ``monitor_node``: ``on_colour`` = the DFA step, the counterfactual table, the ``dfa/step``
-  message and publishing dfa/step + dfa/reward + dfa/state;
-* ``agent_node`` (the lockstep core): ``odom`` conversion (features), ``dfa/step`` decoding,
-  CRM, the map model, the transition log (when on), acting (one forward pass) and the Twist.
+  message and publishing dfa/step + dfa/reward (+ dfa/state when the state changes);
+* ``agent_node`` (the lockstep core): ``odom`` conversion (features) and ``dfa/step`` decoding
+  from the CDR bytes its raw subscriptions hand over (and, for comparison, from an rclpy
+  message deserialised from them, as before), CRM, the map model, the transition log (when
+  on), acting (one forward pass) and the Twist.
 
 Prints microseconds per step for each part; what a step costs through the graph beyond their
 sum is DDS and the executors (compare ``bench/throughput.py``'s relay).
@@ -85,7 +87,11 @@ def profile_agent(map_name: str, steps: int, transition_log: bool) -> dict:
     from nav_msgs.msg import Odometry as OdometryMsg
 
     from automaton_monitor.task import Task
-    from crm_agent.agent_setup import odometry_from_message
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    from crm_agent.agent_setup import odometry_from_cdr, odometry_from_message
+    from sapientino_contract.cdr_fields import float_array
     from crm_agent.dqn import DQNConfig
     from sapientino_contract.features import OBS_DIM, Extent
     from crm_agent.learner import Learner
@@ -117,12 +123,25 @@ def profile_agent(map_name: str, steps: int, transition_log: bool) -> dict:
         odom.pose.pose.orientation.w = 1.0
         odom.twist.twist.linear.x = 0.1
         messages.append((odom, step_message(monitor.on_colour('', 0.0))))
+    raw = [(serialize_message(odom), serialize_message(rec)) for odom, rec in messages]
+
+    def decode_raw_step(data: bytes):
+        data_offset, values = float_array(data)
+        return decode_dfa_step(values, task.n_states, data_offset)
+
     out = {}
-    out['odom -> features'] = _per_step_us(
-        lambda k: odometry_from_message(messages[k][0], extent), steps)
-    out['dfa/step decode'] = _per_step_us(
-        lambda k: decode_dfa_step(messages[k][1].data, task.n_states,
-                                  int(messages[k][1].layout.data_offset)), steps)
+    # what agent_node did before its per-step subscriptions were raw: rclpy builds the
+    # message from the bytes, then the agent reads it by attribute
+    out['odom -> features, from an rclpy message (deserialised)'] = _per_step_us(
+        lambda k: odometry_from_message(deserialize_message(raw[k][0], OdometryMsg), extent),
+        steps)
+    out['odom -> features, from the CDR bytes (agent_node)'] = _per_step_us(
+        lambda k: odometry_from_cdr(raw[k][0], extent), steps)
+    out['dfa/step decode, from an rclpy message (deserialised)'] = _per_step_us(
+        lambda k: decode_dfa_step(deserialize_message(raw[k][1], Float64MultiArray).data,
+                                  task.n_states, int(messages[k][1].layout.data_offset)), steps)
+    out['dfa/step decode, from the CDR bytes (agent_node)'] = _per_step_us(
+        lambda k: decode_raw_step(raw[k][1]), steps)
     robot = RobotLockstep('r')
     agent.next_episode()
     robot.begin_reset()
@@ -130,9 +149,9 @@ def profile_agent(map_name: str, steps: int, transition_log: bool) -> dict:
     robot.sim_reset_done()
 
     def one(k: int) -> None:
-        odom, rec = messages[k]
-        robot.on_odometry(odometry_from_message(odom, extent))
-        robot.on_record(decode_dfa_step(rec.data, task.n_states, int(rec.layout.data_offset)))
+        odom, rec = raw[k]
+        robot.on_odometry(odometry_from_cdr(odom, extent))
+        robot.on_record(decode_raw_step(rec))
         robot.hold_ready()
         [outcome] = agent.process_round(take_round([robot]))
         action_to_twist(outcome.action, outcome.v_last, 30.0, 0.1, 1.0)

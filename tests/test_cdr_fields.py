@@ -1,5 +1,6 @@
-"""The viewer reads the fields of its derived channels straight from CDR bytes: the same numbers
-as rclpy's own serialisation of the same messages, whatever the string and label lengths."""
+"""The viewer's derived channels and the agent's per-step inputs read their fields straight from
+CDR bytes: the same numbers as rclpy's own serialisation of the same messages, whatever the
+string and label lengths; bytes that are not such a message are a ValueError."""
 
 import numpy as np
 import pytest
@@ -9,8 +10,12 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import (Float32MultiArray, Float64MultiArray, Int32, MultiArrayDimension,
                              String)
 
-from sapientino_viewer.cdr_fields import (float_array, int32_data, odometry_position_speed,
-                                          string_data, twist_linear_x_angular_z)
+from crm_agent.agent_setup import odometry_from_cdr, odometry_from_message
+from sapientino_contract.cdr_fields import (float_array, int32_data, odometry_fields,
+                                          odometry_position_speed, string_data,
+                                          twist_linear_x_angular_z)
+from sapientino_contract.dfa_step import decode_dfa_step, encode_dfa_step
+from sapientino_contract.features import Extent
 
 
 @pytest.mark.parametrize('frame_id, child', [('odom', 'base_link'), ('', ''), ('abc', 'x' * 13)])
@@ -22,6 +27,48 @@ def test_odometry_position_and_speed(frame_id, child):
     msg.pose.covariance = [float(i) for i in range(36)]
     msg.twist.twist.linear.x, msg.twist.twist.linear.y = 0.3, 7.0
     assert odometry_position_speed(serialize_message(msg)) == (1.5, -2.25, 0.3)
+
+
+@pytest.mark.parametrize('frame_id, child', [('odom', 'base_link'), ('', ''), ('robot7/odom', 'b')])
+def test_the_agent_reads_odometry_from_cdr_as_from_the_message(frame_id, child):
+    rng = np.random.default_rng(len(frame_id) + len(child))
+    extent = Extent(9, 4, 0.4)
+    for _ in range(20):
+        msg = Odometry()
+        msg.header.frame_id, msg.child_frame_id = frame_id, child
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(rng.integers(0, 2**31)), 999_999_999
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        p.x, p.y, p.z = rng.uniform(-1, 9, 3)
+        q.x, q.y, q.z, q.w = rng.normal(size=4)
+        msg.twist.twist.linear.x = float(rng.uniform(0, 0.4))
+        data = serialize_message(msg)
+        stamp, pose, v = odometry_fields(data)
+        assert stamp == msg.header.stamp.sec * 10**9 + 999_999_999
+        assert pose == (p.x, p.y, p.z, q.x, q.y, q.z, q.w) and v == msg.twist.twist.linear.x
+        from_cdr, from_msg = odometry_from_cdr(data, extent), odometry_from_message(msg, extent)
+        np.testing.assert_array_equal(from_cdr.features, from_msg.features)
+        assert (from_cdr.v, from_cdr.stamp_ns) == (from_msg.v, from_msg.stamp_ns)
+    msg.pose.pose.position.x = float('nan')
+    with pytest.raises(ValueError, match='non-finite'):
+        odometry_from_cdr(serialize_message(msg), extent)
+    with pytest.raises(ValueError, match='not an Odometry'):
+        odometry_from_cdr(serialize_message(msg)[:60], extent)
+    with pytest.raises(ValueError, match='extent'):
+        odometry_from_cdr(data, None)
+
+
+def test_the_agent_reads_dfa_steps_from_cdr():
+    table = np.array([[1, -0.01, 0, 0], [2, 1.0, 1, 1], [2, 0.0, 1, 1]], dtype=np.float64)
+    msg = Float64MultiArray()
+    msg.layout.data_offset = 7
+    msg.layout.dim = [MultiArrayDimension(label='dfa_state', size=3, stride=4)]
+    msg.data = encode_dfa_step(3, 17, 0, 1, -0.01, False, False, table)
+    offset, values = float_array(serialize_message(msg))
+    from_cdr, from_msg = decode_dfa_step(values, 3, offset), decode_dfa_step(msg.data, 3, 7)
+    assert from_cdr[:7] == from_msg[:7] == (3, 17, 0, 1, -0.01, False, False)
+    np.testing.assert_array_equal(from_cdr.table, table)
+    with pytest.raises(ValueError, match='not a number array'):
+        float_array(serialize_message(msg)[:8])
 
 
 @pytest.mark.parametrize('msg_type, dtype', [(Float64MultiArray, 'f8'), (Float32MultiArray, 'f4')])

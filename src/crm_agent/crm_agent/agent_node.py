@@ -24,7 +24,7 @@ import time
 import torch
 
 from crm_agent.agent_options import ConfigError
-from crm_agent.agent_setup import (build_agent, initial_extent, odometry_from_message,
+from crm_agent.agent_setup import (build_agent, initial_extent, odometry_from_cdr,
                                    options_from_parameters)
 from crm_agent.episode_resets import RealtimeResets, ResetClients, robot_topic as _topic
 from crm_agent.latched_inputs import Heard, LatchedInputs
@@ -37,6 +37,7 @@ from crm_agent.realtime_learning import TickClock
 from crm_agent.run_outputs import RunOutputs
 from crm_agent.start_conditions import missing_inputs
 from crm_agent.twist import action_to_twist
+from sapientino_contract.cdr_fields import float_array
 from sapientino_contract.dfa_step import decode_dfa_step
 from sapientino_contract.node_main import run_node
 
@@ -90,16 +91,18 @@ class AgentNode(Node):
             Trigger, _topic(n, 'resume_episode'),
             lambda request, response, n=n: self.on_resume(n, response)) for n in names}
         odom_qos = STEP_QOS if o.lockstep else REALTIME_ODOM_QOS
-        inputs = [(OdometryMsg, 'odom', self.on_odom, odom_qos),
-                  (Float64MultiArray, 'dfa/step', self.on_dfa_step, STEP_QOS),
-                  (String, 'dfa/description', self.on_description, LATCHED_QOS),
-                  (OccupancyGrid, 'map', self.on_map, LATCHED_QOS)]
+        # (type, topic, callback, QoS, raw): the per-step topics are taken as CDR bytes and
+        # read at their offsets (sapientino_contract.cdr_fields; no rclpy message built)
+        inputs = [(OdometryMsg, 'odom', self.on_odom, odom_qos, True),
+                  (Float64MultiArray, 'dfa/step', self.on_dfa_step, STEP_QOS, True),
+                  (String, 'dfa/description', self.on_description, LATCHED_QOS, False),
+                  (OccupancyGrid, 'map', self.on_map, LATCHED_QOS, False)]
         if not o.lockstep:   # lockstep reads the state from the records (one message less per
             # step); real time needs the latched state between events
-            inputs.append((Int32, 'dfa/state', self.on_dfa_state, LATCHED_QOS))
+            inputs.append((Int32, 'dfa/state', self.on_dfa_state, LATCHED_QOS, False))
         self.subscriptions_ = [self.create_subscription(
-            msg_type, _topic(n, topic), functools.partial(callback, n), qos)
-            for n in names for msg_type, topic, callback, qos in inputs]
+            msg_type, _topic(n, topic), functools.partial(callback, n), qos, raw=raw)
+            for n in names for msg_type, topic, callback, qos, raw in inputs]
         self.setup_timer = self.create_timer(0.2, self.try_start)
         self.watchdog = self.create_timer(1.0, self.check_progress)
         self.control_timer = None
@@ -205,9 +208,9 @@ class AgentNode(Node):
 
     # -- steps, commands and the watchdog ------------------------------------------------------
 
-    def on_odom(self, name: str, msg: OdometryMsg) -> None:
+    def on_odom(self, name: str, data: bytes) -> None:
         try:
-            odometry = odometry_from_message(msg, self.inputs.extent)
+            odometry = odometry_from_cdr(data, self.inputs.extent)
         except ValueError as error:
             self._warn(f'{_topic(name, "odom")}: message dropped ({error})')
             return
@@ -220,12 +223,12 @@ class AgentNode(Node):
             self._warn(f'{_topic(name, "odom")}: stamp {odometry.stamp_ns} ns is not newer '
                        f'than the held {held} ns (out of order or repeated): message dropped')
 
-    def on_dfa_step(self, name: str, msg: Float64MultiArray) -> None:
+    def on_dfa_step(self, name: str, data: bytes) -> None:
         if self.outputs is None or not (self.o.lockstep or self.o.train):
             return
         try:
-            record = decode_dfa_step(msg.data, self.learner.n_dfa_states,
-                                     int(msg.layout.data_offset))
+            data_offset, values = float_array(data)
+            record = decode_dfa_step(values, self.learner.n_dfa_states, data_offset)
         except ValueError as error:
             self._warn(f'{_topic(name, "dfa/step")}: message dropped ({error})')
             return

@@ -36,6 +36,7 @@ from crm_agent.realtime import LatestOdometry, RealtimeAgent, RealtimeLearning
 from crm_agent.return_bounds import describe as describe_bounds, return_bounds
 from crm_agent.run_log import append_csv, drop_rows_after
 from crm_agent.run_report import RunReport
+from sapientino_contract.cdr_fields import odometry_fields
 from sapientino_contract.features import OBS_DIM, Extent, odometry_features, yaw_from_quaternion
 
 
@@ -91,15 +92,27 @@ def parse_description(text: str) -> dict:
 def odometry_from_message(msg, extent: Extent | None) -> Odometry:
     """What the agent uses of a ``nav_msgs/Odometry`` (read by attribute); ValueError naming
     the problem (a non-finite pose or twist, no map extent yet)."""
-    pose, q = msg.pose.pose.position, msg.pose.pose.orientation
-    v = msg.twist.twist.linear.x
-    if not all(math.isfinite(x) for x in (pose.x, pose.y, q.x, q.y, q.z, q.w, v)):
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return _odometry(p.x, p.y, q.x, q.y, q.z, q.w, msg.twist.twist.linear.x, stamp, extent)
+
+
+def odometry_from_cdr(data: bytes, extent: Extent | None) -> Odometry:
+    """:func:`odometry_from_message` of the serialised message (what a raw subscription hands
+    over): the fields are read at their CDR offsets (:mod:`sapientino_contract.cdr_fields`),
+    no rclpy message is built. ValueError as there, or for bytes that are no Odometry."""
+    stamp, (x, y, _, qx, qy, qz, qw), v = odometry_fields(data)
+    return _odometry(x, y, qx, qy, qz, qw, v, stamp, extent)
+
+
+def _odometry(x: float, y: float, qx: float, qy: float, qz: float, qw: float, v: float,
+              stamp_ns: int, extent: Extent | None) -> Odometry:
+    if not all(math.isfinite(c) for c in (x, y, qx, qy, qz, qw, v)):
         raise ValueError('non-finite pose or twist')
     if extent is None:
         raise ValueError('map extent not known yet')
-    yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
-    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-    return Odometry(odometry_features(pose.x, pose.y, yaw, v, extent), float(v), stamp)
+    yaw = yaw_from_quaternion(qx, qy, qz, qw)
+    return Odometry(odometry_features(x, y, yaw, v, extent), float(v), stamp_ns)
 
 
 def gamma_warning(description: dict, gamma: float) -> str | None:

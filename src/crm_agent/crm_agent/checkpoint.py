@@ -121,8 +121,9 @@ def load_checkpoint(path: str | Path, device: str | torch.device = 'cpu',
     try:
         payload = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # torch raises several types for corrupt / foreign files
+        first_line = str(exc).splitlines()[0][:200]
         raise CheckpointError(f'checkpoint {path}: cannot be read as a weights-only torch file '
-                              f'({type(exc).__name__}: {str(exc).splitlines()[0][:200]})') from None
+                              f'({type(exc).__name__}: {first_line})') from None
     if not isinstance(payload, dict) or payload.get('format') != FORMAT:
         found = payload.get('format') if isinstance(payload, dict) else type(payload).__name__
         raise CheckpointError(f'checkpoint {path}: not a {FORMAT} file (format {found!r})')

@@ -1,10 +1,10 @@
 """The learner shared by ``agent_node`` and the headless trainer (no ROS here).
 
-It owns the online, target and policy networks, the optimiser, the replay buffer, the exploration and
-sampling random generator and the counters, and decides when to train: every ``train_every``
-environment steps (all robots together) it runs ``gradient_steps`` updates once
-``learning_starts`` environment steps have been seen. Callers hand it observations for B robots
-at once and the experiences CRM made of their steps.
+It owns the online, target and policy networks, the optimiser, the replay buffer, the
+exploration and sampling random generator and the counters, and decides when to train: every
+``train_every`` environment steps (all robots together) it runs ``gradient_steps`` updates
+once ``learning_starts`` environment steps have been seen. Callers hand it observations for B
+robots at once and the experiences CRM made of their steps.
 
 Greedy actions come from the *policy network*, a Polyak average of the online weights
 (``config.policy_tau`` per gradient step; weight averaging as in Nikishin et al. 2018, "Improving

@@ -14,7 +14,8 @@ import torch
 
 
 class Transitions(NamedTuple):
-    """Experiences as numpy arrays, leading dimension K (what CRM produces, what the buffer stores).
+    """Experiences as numpy arrays, leading dimension K (what CRM produces, what the buffer
+    stores).
 
     ``terminal`` is 1.0 only for real terminations (goal or failure), never for the time limit:
     a truncated episode still bootstraps from ``next_obs``.

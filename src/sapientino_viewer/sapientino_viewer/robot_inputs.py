@@ -2,7 +2,7 @@
 
 What the viewer node does with every message of a derived channel's inputs, and what
 :mod:`sapientino_viewer.snapshot` does with a bag's: the fields are read straight from the CDR
-bytes (:mod:`sapientino_viewer.cdr_fields`), the wire formats decoded by the contract's
+bytes (:mod:`sapientino_contract.cdr_fields`), the wire formats decoded by the contract's
 decoders (``dfa/step``, ``agent/q_values``).
 """
 
@@ -14,7 +14,7 @@ import struct
 from sapientino_contract.dfa_step import decode_dfa_step
 from sapientino_contract.q_values import decode_q_values
 
-from sapientino_viewer.cdr_fields import (float_array, int32_data, odometry_position_speed,
+from sapientino_contract.cdr_fields import (float_array, int32_data, odometry_position_speed,
                                           string_data, twist_linear_x_angular_z)
 from sapientino_viewer.robot_view import RobotView
 
