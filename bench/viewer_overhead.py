@@ -33,7 +33,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from graph_runs import ROOT, rotating_order, run_graph
+from graph_runs import ROOT, cpu_seconds, rotating_order, run_graph
 
 CLIENT = ROOT / 'tests' / 'foxglove_client' / 'client.js'
 MODES = ('off', 'idle', 'client')
@@ -74,6 +74,7 @@ def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dic
         run = run_graph('viewer_overhead', label, argv, run_dir, work / f'{label}.log',
                         args.timeout, NODES, while_running=connect_client)
     finally:
+        client_cpu = [cpu_seconds(client.pid) for client in clients]
         for client in clients:
             client.send_signal(signal.SIGTERM)
             client.wait(10)
@@ -92,6 +93,8 @@ def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dic
             raise SystemExit(f'viewer_overhead: {label}: the client received nothing; see '
                              f'{client_out}')
         result['client'] = counts[-1]
+        # the Foxglove client runs on this machine too (on a robot it would be elsewhere)
+        result['client_cpu_s'] = client_cpu[0] if client_cpu else None
     print(f'  {label:<10} {result["steps_per_s"]:7.1f} steps/s  {result["env_steps"]} steps  '
           f'cpu {result["cpu_s"]}  {result.get("client", "")}', flush=True)
     return result
@@ -122,13 +125,13 @@ def main(argv: list[str] | None = None) -> int:
     mean = {m: statistics.mean(r['steps_per_s'] for r in runs if r['mode'] == m) for m in MODES}
     cost = {m: round(1.0 - mean[m] / mean['off'], 4) for m in ('idle', 'client')}
     print('\n| run | viewer | env steps | agent wall (s) | steps/s | CPU s: sim, monitor, '
-          'agent, viewer | viewer CPU / graph CPU | client messages |')
-    print('|---|---|---|---|---|---|---|---|')
+          'agent, viewer | viewer CPU / graph CPU | client messages | client CPU s |')
+    print('|---|---|---|---|---|---|---|---|---|')
     for r in runs:
         cpu_text = ', '.join(str(r['cpu_s'].get(n, '-')) for n in NODES)
         print(f'| {r["label"]} | {r["mode"]} | {r["env_steps"]} | {r["agent_wall_s"]} | '
               f'{r["steps_per_s"]} | {cpu_text} | {r["viewer_cpu_share"]:.1%} | '
-              f'{r.get("client", {}).get("messages", "")} |')
+              f'{r.get("client", {}).get("messages", "")} | {r.get("client_cpu_s") or ""} |')
     share = {m: statistics.mean(r['viewer_cpu_share'] for r in runs if r['mode'] == m)
              for m in ('idle', 'client')}
     # The same work in every run: the CPU of all nodes (the viewer's included) per mode against
