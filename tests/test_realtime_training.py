@@ -87,8 +87,7 @@ def test_training_from_scratch_in_real_time_on_a_third_party_robot(ros_graph, tm
     graph within test time: one stored experience per tick and decision state, gradient steps
     between ticks keeping up with the schedule on a loaded machine, the greedy evaluations
     through the robot, the timing report and a checkpoint that changed its greedy actions.
-    How well it learns takes longer than a test here: bench/realtime_train.py (BENCHMARKS.md,
-    "Real-time training"; about 56 % from the evaluation starts after 3,000 steps, not 90 %)."""
+    How well it learns: the next test (150 episodes)."""
     g = ros_graph
     start_robot(g, 'map1_easy', reset='random')
     start_monitor(g, 'blue')
@@ -115,6 +114,24 @@ def test_training_from_scratch_in_real_time_on_a_third_party_robot(ros_graph, tm
     # How far it moves in a few hundred real-time ticks depends on the machine's load (9.5 %
     # and more of these states seen); that it moved at all is what this test can hold.
     assert changed.mean() > 0.02, 'the greedy policy did not change'
+
+
+def test_real_time_training_from_scratch_reaches_90_percent_on_map1_easy(ros_graph, tmp_path):
+    """The issue's bar, the way bench/realtime_train.py runs it (BENCHMARKS.md, "Real-time
+    training"): 150 episodes of at most 80 ticks from random free cells of map1_easy through
+    the example robot, then the saved checkpoint greedy (plainly, as in real time) from the
+    evaluation protocol's 101 starts. About 400 s here; the benchmark reached 98 %."""
+    g = ros_graph
+    start_robot(g, 'map1_easy', reset='random')
+    start_monitor(g, 'blue')
+    agent = start_agent(g, tmp_path / 'run', 'map1_easy', episodes=150, max_episode_steps=80,
+                        learning_starts=200, eval_every=10, eval_episodes=1, seed=0)
+    summary = wait_exit(g, agent, timeout=STARTUP_TIMEOUT + 1200)
+    assert summary['episodes'] == 150 and summary['misaligned_steps'] == 0, summary
+    trained = load_checkpoint(summary['checkpoint'])
+    task = Task.from_description(trained.dfa_description)
+    rate = success_rate(trained.learner, task, 'map1_easy')
+    assert rate >= 0.9, (rate, summary)
 
 
 def test_hold_and_wait_until_the_operator_resumes(ros_graph, tmp_path):
