@@ -92,10 +92,12 @@ def test_greedy_trace_follows_the_planner_to_the_goal(tmp_path):
     from crm_agent.dqn import DQNConfig
     from sapientino_train.headless_trainer import TrainerOptions, train
 
-    # Any checkpoint will do: --follow-plan steps the planner's actions whatever the network.
+    # Any checkpoint will do: --follow-plan steps the planner's actions whatever the network
+    # (this one without its buffer, for --coverage's error below).
     train(TrainerOptions(map='map1_easy', episodes=1, robots=1, max_episode_steps=10,
                          eval_every=0, eval_starts=1, run_dir=str(tmp_path / 'run'),
-                         tensorboard=False, quiet=True), DQNConfig(learning_starts=0))
+                         save_buffer=False, tensorboard=False, quiet=True),
+          DQNConfig(learning_starts=0))
     checkpoint = tmp_path / 'run' / 'checkpoints' / 'last.pt'
     proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'greedy_trace.py'),
                            str(checkpoint), '--map', 'map1_easy', '--follow-plan',

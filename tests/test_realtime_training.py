@@ -30,7 +30,6 @@ from sapientino_contract.features import OBS_DIM
 from sapientino_contract.maps import load_map
 from sapientino_launch.process_group import ros_args
 from sapientino_train.evaluation import evaluate
-from test_robot_swap import trained_checkpoint  # noqa: F401 - a shared fixture
 
 torch.set_num_threads(1)
 
@@ -157,33 +156,36 @@ def test_hold_and_wait_until_the_operator_resumes(ros_graph, tmp_path):
     assert summary['episodes'] == 2 and summary['env_steps'] == 10, summary
 
 
-def test_fine_tuning_a_headless_checkpoint_in_real_time(ros_graph, tmp_path,
-                                                        trained_checkpoint):  # noqa: F811
-    """A map2_easy policy trained headless goes on learning through the third-party robot:
-    its counters, optimiser and replay buffer continue, it still reaches the goal through the
-    robot, and from the evaluation starts it stays within 10 points of the headless policy."""
+def test_fine_tuning_a_headless_checkpoint_in_real_time(ros_graph, tmp_path):
+    """A map3_hard policy trained headless (its checkpoint holds the replay buffer, the
+    trainer's default) goes on learning through the third-party robot: counters, optimiser and
+    buffer continue, it still reaches the goal through the robot, and from the evaluation
+    starts it keeps >= 90 % (the issue's bar; without the buffer the same fine-tuning fell to
+    55 %, BENCHMARKS.md)."""
+    from sapientino_train.headless_trainer import TrainerOptions, train
+
+    result = train(TrainerOptions(map='map3_hard', episodes=60, seed=0, run_dir=str(
+        tmp_path / 'headless'), tensorboard=False, quiet=True), DQNConfig())
+    trained = Path(result.best_checkpoint)
+    headless = load_checkpoint(trained)
+    task = Task.from_description(headless.dfa_description)
+    before = success_rate(headless.learner, task, 'map3_hard')
+    assert before >= 0.9 and len(headless.learner.buffer) > 0, before
     g = ros_graph
-    headless = load_checkpoint(trained_checkpoint)
-    start_robot(g, 'map2_easy')
-    start_monitor(g, 'blue,green')
-    agent = start_agent(g, tmp_path / 'run', 'map2_easy', episodes=4, max_episode_steps=120,
-                        checkpoint=str(trained_checkpoint), eval_every=2)
-    summary = wait_exit(g, agent, timeout=STARTUP_TIMEOUT + 120)
+    start_robot(g, 'map3_hard', reset='random')
+    start_monitor(g, 'blue,red,green')
+    agent = start_agent(g, tmp_path / 'run', 'map3_hard', episodes=12, max_episode_steps=150,
+                        checkpoint=str(trained), eval_every=6, eval_episodes=1)
+    summary = wait_exit(g, agent, timeout=STARTUP_TIMEOUT + 300)
     log = agent.log_path.read_text(errors='replace')
-    assert f'loaded {trained_checkpoint}' in log
+    assert f'loaded {trained}' in log and 'holds no replay buffer' not in log
     tuned = load_checkpoint(summary['checkpoint'])
     assert summary['env_steps'] == tuned.learner.env_steps > headless.learner.env_steps
     assert tuned.learner.updates > headless.learner.updates
     assert len(tuned.learner.buffer) > len(headless.learner.buffer)
-    # two greedy episodes through the robot, from wherever the training episodes left it
     assert summary['greedy_episodes'] == 2 and summary['greedy_success_rate'] == 1.0, summary
-    # From the evaluation starts, plain greedy (as in real time): the headless policy has
-    # 100 %; after four episodes on another robot (its timing, its half-steps) two runs here
-    # gave 85 % and 79 % -- below the issue's >= 90 % (BENCHMARKS.md). What is asserted is
-    # that fine-tuning does not wreck the policy.
-    task = Task.from_description(tuned.dfa_description)
-    after = success_rate(tuned.learner, task, 'map2_easy')
-    assert after >= 0.6, after
+    after = success_rate(tuned.learner, task, 'map3_hard')
+    assert after >= 0.9, (before, after)
 
 
 def test_sim_node_in_realtime_mode_trains_with_its_reset_service(ros_graph, tmp_path):

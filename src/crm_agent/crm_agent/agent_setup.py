@@ -221,6 +221,11 @@ def build_agent(options: AgentOptions, config: DQNConfig, description: dict, ext
     learner, loaded = make_learner(options, config, description, checkpoint)
     if loaded:
         notes.append(('info', loaded))
+    if checkpoint is not None and options.train and len(learner.buffer) == 0:
+        notes.append(('warning', f'checkpoint {options.checkpoint} holds no replay buffer: '
+                      'training goes on from an empty one and can forget what the policy '
+                      'learned (fine-tuning on map3_hard: 100 % -> 55 %); save checkpoints '
+                      'with their buffer (train_headless --save-buffer, the default)'))
     task = Task.from_description(description)
     map_model, map_notes = attach_agent_lookahead(learner, options, task, extent, checkpoint,
                                                   map_walls)

@@ -77,8 +77,10 @@ class TrainerOptions(RunOptions):
     """output folder (episodes.csv, evaluations.csv, tensorboard/, checkpoints/); empty = none"""
     checkpoint: str = ''
     """checkpoint to start from (network, optimiser, counters, buffer if stored)"""
-    save_buffer: bool = False
-    """store the replay buffer in checkpoints/last.pt (for an exact resume)"""
+    save_buffer: bool = True
+    """store the replay buffer in checkpoints/best.pt and last.pt: fine-tuning (agent_node
+    with checkpoint:=) and resuming go on from it; without it a fine-tuned policy can forget
+    what it learned (BENCHMARKS.md, "Real-time training")"""
     tensorboard: bool = True
     """write TensorBoard events under run_dir/tensorboard"""
     quiet: bool = False
@@ -222,8 +224,9 @@ class HeadlessTrainer:
             if self.checkpoint_dir is not None:
                 self.best_path = save_checkpoint(
                     self.checkpoint_dir / 'best.pt', learner, self.description, self.extent,
-                    self.options.map, self._metadata(row), include_buffer=False,
-                    map_model=self.map_model, dynamics=self.dyn)
+                    self.options.map, self._metadata(row),
+                    include_buffer=self.options.save_buffer, map_model=self.map_model,
+                    dynamics=self.dyn)
         elapsed = time.monotonic() - wall_start
         self.report.evaluation_progress(row, self.options.episodes, learner.epsilon,
                                         learner.env_steps / max(elapsed, 1e-9))

@@ -1,0 +1,48 @@
+"""crm_agent.agent_setup.build_agent with a checkpoint: fine-tuning from one without its replay
+buffer is warned about (it starts from an empty buffer and can forget the policy); with the
+buffer, or only driving, nothing is said."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from automaton_monitor.task import Task
+from crm_agent.agent_options import AgentOptions
+from crm_agent.agent_setup import build_agent
+from crm_agent.checkpoint import load_checkpoint, save_checkpoint
+from crm_agent.crm import crm_from_rows
+from crm_agent.dqn import DQNConfig
+from crm_agent.learner import Learner
+from sapientino_contract.dfa_step import decode_dfa_step, encode_dfa_step
+from sapientino_contract.features import OBS_DIM, Extent
+
+torch.set_num_threads(1)
+TASK = Task.from_task_string('blue,green')
+DESCRIPTION = TASK.to_description()
+EXTENT = Extent(7, 5)
+
+
+def checkpoint(tmp_path, with_buffer: bool):
+    learner = Learner(OBS_DIM, TASK.n_states, DQNConfig(), seed=0)
+    table = np.array([[1, 0.5, 0, 0], [1, -0.01, 0, 0], [2, 0.0, 1, 1]], dtype=np.float64)
+    record = decode_dfa_step(encode_dfa_step(1, 1, 0, 1, 0.5, False, False, table), 3)
+    obs = np.zeros(OBS_DIM, dtype=np.float32)
+    learner.store(crm_from_rows(obs, 2, obs, record, np.array([0, 1]), True), env_steps=1)
+    path = tmp_path / f'{"with" if with_buffer else "without"}.pt'
+    save_checkpoint(path, learner, DESCRIPTION, EXTENT, include_buffer=with_buffer)
+    return load_checkpoint(path)
+
+
+def warnings(tmp_path, mode: str, with_buffer: bool) -> list[str]:
+    loaded = checkpoint(tmp_path, with_buffer)
+    o = AgentOptions(mode=mode, checkpoint=str(loaded.path))
+    run = build_agent(o, DQNConfig(), DESCRIPTION, EXTENT, loaded, None, {})
+    return [text for level, text in run.notes if level == 'warning' and 'replay buffer' in text]
+
+
+def test_fine_tuning_from_a_checkpoint_without_its_buffer_is_warned_about(tmp_path):
+    [text] = warnings(tmp_path, 'train', with_buffer=False)
+    assert 'without.pt holds no replay buffer' in text and '--save-buffer' in text
+    assert warnings(tmp_path, 'train', with_buffer=True) == []
+    assert warnings(tmp_path, 'eval', with_buffer=False) == []
