@@ -11,7 +11,9 @@ lockstep:=false`` in a private ROS domain; the robot's ``reset`` puts it on a ra
 starts where the last ended). Waits for the agent's episode budget or ``--wall-limit``, then
 evaluates the saved checkpoint greedily from the 101 evaluation starts of the evaluation
 protocol (sapientino_train.evaluation: the contract's model, whose dynamics the robot
-implements); the greedy episodes through the robot (``eval_every`` 10) are reported too. ``--checkpoint`` fine-tunes a headless or lockstep checkpoint.
+implements); the greedy episodes through the robot (``eval_every`` 10) are reported too.
+``--checkpoint`` fine-tunes a headless or lockstep checkpoint; ``--robot sim`` puts
+``sim_node mode:=realtime`` (which offers ``reset``) in the robot's place.
 Prints one JSON line: the run's summary.json fields that matter, the evaluation's success rate.
 """
 
@@ -52,7 +54,7 @@ def evaluate_checkpoint(path: Path, map_name: str) -> dict:
 def run(map_name: str, episodes: int, rate: float, time_scale: float, control_period: float,
         max_episode_steps: int, wall_limit: float, run_dir: Path, checkpoint: str = '',
         episode_reset: str = 'auto', seed: int = 0, extra_params: dict | None = None,
-        robot_args: list[str] = ()) -> dict:
+        robot_args: list[str] = (), robot: str = 'example') -> dict:
     lease = reserve_domain()
     task = ','.join(SEED_TASKS[map_name])
     grid = load_map(map_name)
@@ -64,9 +66,15 @@ def run(map_name: str, episodes: int, rate: float, time_scale: float, control_pe
     started = time.monotonic()
     try:
         with ProcessGroup(env={**os.environ, **lease.env()}, log_dir=run_dir / 'logs') as group:
-            group.start_python('robot', str(EXAMPLE), [
-                '--map-file', str(MAPS / f'{map_name}.txt'), '--rate', str(rate),
-                '--time-scale', str(time_scale), *robot_args])
+            if robot == 'sim':   # sim_node mode:=realtime: one model step per 1/rate s
+                group.start_node('robot', 'sapientino_sim', 'sim_node', ros_args(params={
+                    'map': map_name, 'mode': 'realtime', 'rate': 1.0 / control_period,
+                    'random_start': '--reset' not in robot_args
+                    or robot_args[list(robot_args).index('--reset') + 1] == 'random'}))
+            else:
+                group.start_python('robot', str(EXAMPLE), [
+                    '--map-file', str(MAPS / f'{map_name}.txt'), '--rate', str(rate),
+                    '--time-scale', str(time_scale), *robot_args])
             group.start_node('monitor', 'automaton_monitor', 'monitor_node', ros_args(params={
                 'task': task, 'mode': 'realtime'}))
             agent = group.start_node('agent', 'crm_agent', 'agent_node', [
@@ -104,13 +112,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--episode-reset', default='auto')
     parser.add_argument('--robot-reset', default='random', choices=('none', 'start', 'random'),
                         help="the example robot's reset service (none: it cannot reset)")
+    parser.add_argument('--robot', default='example', choices=('example', 'sim'),
+                        help='the example third-party robot, or sim_node mode:=realtime (a '
+                        'command every --control-period, random starts unless --robot-reset '
+                        'start)')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--run-dir', default='')
     args = parser.parse_args(argv)
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix='realtime_train_'))
     result = run(args.map, args.episodes, args.rate, args.time_scale, args.control_period,
                  args.max_episode_steps, args.wall_limit, run_dir, args.checkpoint,
-                 args.episode_reset, args.seed, robot_args=['--reset', args.robot_reset])
+                 args.episode_reset, args.seed, robot_args=['--reset', args.robot_reset],
+                 robot=args.robot)
     print(json.dumps(result), flush=True)
     return 0
 

@@ -175,7 +175,7 @@ class SimNode(Node):
 
     def on_timer(self) -> None:
         if self.latest_twist is None:
-            self._step(0.0, self.sim.state.v)            # no command yet: hold still
+            self._step(0.0, 0.0)            # no command yet: hold still
         else:
             self._step(*self.latest_twist)
 
