@@ -193,7 +193,7 @@ def test_a_colour_received_after_its_step_record_stays_in_that_episode():
     first, second = table.episodes()
     assert (first.last_ns, first.colours) == (210, ['blue'])
     assert second.begin_ns == 211 and second.colours == []
-    # Without publish times (a bag read back by log time alone) nothing changes.
+    # Without publish times (a caller that has none) nothing changes.
     plain = EpisodeTable()
     for topic, log_time, msg in [('/colour', 100, String(data='')),
                                  ('/dfa/step', 110, record(1, 0)),
@@ -201,3 +201,29 @@ def test_a_colour_received_after_its_step_record_stays_in_that_episode():
                                  ('/colour', 210, String(data='blue'))]:
         plain.add(topic, log_time, msg)
     assert plain.episodes()[0].last_ns == 200
+
+
+def test_a_scan_of_the_bag_reads_the_publish_times_as_the_recorder_did(tmp_path):
+    """The same late colour in a bag: ``scan_episodes`` (what ``bag recover`` and ``bag
+    episodes`` use without a stored index) reads each message's publish time from the file,
+    so it builds the table the recorder built live."""
+    from sapientino_bag.episodes import EpisodeTable
+
+    def record(episode, step, last=False):
+        return Float64MultiArray(data=encode_dfa_step(episode, step, 0, 1 if last else 0, -0.1,
+                                                      last, last, [(1, 1.0, True, True)] * 2))
+
+    live = EpisodeTable()
+    sequence = [('/colour', 100, 100, String(data='')), ('/dfa/step', 110, 105, record(1, 0)),
+                ('/dfa/step', 200, 190, record(1, 1, last=True)),
+                ('/colour', 210, 180, String(data='blue')),
+                ('/colour', 300, 295, String(data='')), ('/dfa/step', 310, 305, record(2, 0))]
+    with BagWriter(tmp_path / 'bag') as writer:
+        writer.add_topic(TopicSpec('/colour', 'std_msgs/msg/String'))
+        writer.add_topic(TopicSpec('/dfa/step', 'std_msgs/msg/Float64MultiArray'))
+        for topic, log_time, publish_time, msg in sequence:
+            writer.write(topic, serialize_message(msg), T0 + log_time, T0 + publish_time)
+            live.add(topic, T0 + log_time, msg, publish_time=T0 + publish_time)
+    scanned = scan_episodes(BagReader(tmp_path / 'bag'))
+    assert scanned == live.episodes()
+    assert scanned[0].last_ns == T0 + 210 and scanned[0].colours == ['blue']

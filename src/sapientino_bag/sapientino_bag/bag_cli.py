@@ -92,7 +92,7 @@ def cmd_episodes(args) -> int:
         elif name == 'map_markers' and message.type == 'visualization_msgs/msg/MarkerArray':
             markers = markers or msg
         else:
-            stream.append((message.topic, message.log_time, msg))
+            stream.append((message.topic, message.log_time, msg, message.publish_time))
     episodes = episodes_from_messages(stream)
     print(format_table(episodes))
     from sapientino_bag.trajectory_plot import draw_trajectories, episodes_to_draw

@@ -48,7 +48,9 @@ def scan_episodes(bag, trajectories: bool = True) -> list[Episode]:
     topics = [t for t in bag.topics if table.wants(t)
               and (trajectories or not t.endswith(ODOM_TOPIC))]
     for message, msg in bag.decoded(topics):
-        table.add(message.topic, message.log_time, msg)
+        # the publish (source) time too, as the recorder's live table has it: a robot message
+        # received after the record of its step belongs to that record's episode
+        table.add(message.topic, message.log_time, msg, message.publish_time)
     return table.episodes()
 
 

@@ -124,11 +124,12 @@ class EpisodeTable:
         return sorted(self._episodes.values(), key=lambda e: e.key)
 
 
-def episodes_from_messages(messages: Iterable[tuple[str, int, object]]) -> list[Episode]:
-    """Episodes from ``(topic, log_time_ns, decoded message)`` in log-time order."""
+def episodes_from_messages(messages: Iterable[tuple]) -> list[Episode]:
+    """Episodes from ``(topic, log_time_ns, decoded message[, publish_time_ns])`` in log-time
+    order (with the publish times, as the recorder's live table has them)."""
     table = EpisodeTable()
-    for topic, log_time, msg in messages:
-        table.add(topic, log_time, msg)
+    for topic, log_time, msg, *publish_time in messages:
+        table.add(topic, log_time, msg, publish_time[0] if publish_time else None)
     return table.episodes()
 
 
