@@ -54,7 +54,8 @@ def evaluate_checkpoint(path: Path, map_name: str) -> dict:
 def run(map_name: str, episodes: int, rate: float, time_scale: float, control_period: float,
         max_episode_steps: int, wall_limit: float, run_dir: Path, checkpoint: str = '',
         episode_reset: str = 'auto', seed: int = 0, extra_params: dict | None = None,
-        robot_args: list[str] = (), robot: str = 'example') -> dict:
+        robot_args: list[str] = (), robot: str = 'example', robot_reset: str = 'random'
+        ) -> dict:
     lease = reserve_domain()
     task = ','.join(SEED_TASKS[map_name])
     grid = load_map(map_name)
@@ -69,12 +70,11 @@ def run(map_name: str, episodes: int, rate: float, time_scale: float, control_pe
             if robot == 'sim':   # sim_node mode:=realtime: one model step per 1/rate s
                 group.start_node('robot', 'sapientino_sim', 'sim_node', ros_args(params={
                     'map': map_name, 'mode': 'realtime', 'rate': 1.0 / control_period,
-                    'random_start': '--reset' not in robot_args
-                    or robot_args[list(robot_args).index('--reset') + 1] == 'random'}))
+                    'random_start': robot_reset == 'random'}))
             else:
                 group.start_python('robot', str(EXAMPLE), [
                     '--map-file', str(MAPS / f'{map_name}.txt'), '--rate', str(rate),
-                    '--time-scale', str(time_scale), *robot_args])
+                    '--time-scale', str(time_scale), '--reset', robot_reset, *robot_args])
             group.start_node('monitor', 'automaton_monitor', 'monitor_node', ros_args(params={
                 'task': task, 'mode': 'realtime'}))
             agent = group.start_node('agent', 'crm_agent', 'agent_node', [
@@ -122,8 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix='realtime_train_'))
     result = run(args.map, args.episodes, args.rate, args.time_scale, args.control_period,
                  args.max_episode_steps, args.wall_limit, run_dir, args.checkpoint,
-                 args.episode_reset, args.seed, robot_args=['--reset', args.robot_reset],
-                 robot=args.robot)
+                 args.episode_reset, args.seed, robot=args.robot,
+                 robot_reset=args.robot_reset)
     print(json.dumps(result), flush=True)
     return 0
 

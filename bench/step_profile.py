@@ -91,14 +91,13 @@ def profile_agent(map_name: str, steps: int, transition_log: bool) -> dict:
     from std_msgs.msg import Float64MultiArray
 
     from crm_agent.agent_setup import odometry_from_cdr, odometry_from_message
-    from sapientino_contract.cdr_fields import float_array
     from crm_agent.dqn import DQNConfig
     from sapientino_contract.features import OBS_DIM, Extent
     from crm_agent.learner import Learner
     from crm_agent.lockstep import LockstepAgent, RobotLockstep, take_round
     from crm_agent.lookahead import MapModel
     from crm_agent.twist import action_to_twist
-    from sapientino_contract.dfa_step import decode_dfa_step
+    from sapientino_contract.dfa_step import decode_dfa_step, dfa_step_from_cdr
     from sapientino_contract.maps import SEED_TASKS, load_map
     from automaton_monitor.monitor import EpisodeMonitor
     from automaton_monitor.monitor_node import step_message
@@ -125,10 +124,6 @@ def profile_agent(map_name: str, steps: int, transition_log: bool) -> dict:
         messages.append((odom, step_message(monitor.on_colour('', 0.0))))
     raw = [(serialize_message(odom), serialize_message(rec)) for odom, rec in messages]
 
-    def decode_raw_step(data: bytes):
-        data_offset, values = float_array(data)
-        return decode_dfa_step(values, task.n_states, data_offset)
-
     out = {}
     # what agent_node did before its per-step subscriptions were raw: rclpy builds the
     # message from the bytes, then the agent reads it by attribute
@@ -141,7 +136,7 @@ def profile_agent(map_name: str, steps: int, transition_log: bool) -> dict:
         lambda k: decode_dfa_step(deserialize_message(raw[k][1], Float64MultiArray).data,
                                   task.n_states, int(messages[k][1].layout.data_offset)), steps)
     out['dfa/step decode, from the CDR bytes (agent_node)'] = _per_step_us(
-        lambda k: decode_raw_step(raw[k][1]), steps)
+        lambda k: dfa_step_from_cdr(raw[k][1], task.n_states), steps)
     robot = RobotLockstep('r')
     agent.next_episode()
     robot.begin_reset()
@@ -151,7 +146,7 @@ def profile_agent(map_name: str, steps: int, transition_log: bool) -> dict:
     def one(k: int) -> None:
         odom, rec = raw[k]
         robot.on_odometry(odometry_from_cdr(odom, extent))
-        robot.on_record(decode_raw_step(rec))
+        robot.on_record(dfa_step_from_cdr(rec, task.n_states))
         robot.hold_ready()
         [outcome] = agent.process_round(take_round([robot]))
         action_to_twist(outcome.action, outcome.v_last, 30.0, 0.1, 1.0)

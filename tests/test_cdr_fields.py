@@ -14,7 +14,7 @@ from crm_agent.agent_setup import odometry_from_cdr, odometry_from_message
 from sapientino_contract.cdr_fields import (float_array, int32_data, odometry_fields,
                                           odometry_position_speed, string_data,
                                           twist_linear_x_angular_z)
-from sapientino_contract.dfa_step import decode_dfa_step, encode_dfa_step
+from sapientino_contract.dfa_step import decode_dfa_step, dfa_step_from_cdr, encode_dfa_step
 from sapientino_contract.features import Extent
 
 
@@ -63,8 +63,8 @@ def test_the_agent_reads_dfa_steps_from_cdr():
     msg.layout.data_offset = 7
     msg.layout.dim = [MultiArrayDimension(label='dfa_state', size=3, stride=4)]
     msg.data = encode_dfa_step(3, 17, 0, 1, -0.01, False, False, table)
-    offset, values = float_array(serialize_message(msg))
-    from_cdr, from_msg = decode_dfa_step(values, 3, offset), decode_dfa_step(msg.data, 3, 7)
+    from_cdr = dfa_step_from_cdr(serialize_message(msg), 3)
+    from_msg = decode_dfa_step(msg.data, 3, 7)
     assert from_cdr[:7] == from_msg[:7] == (3, 17, 0, 1, -0.01, False, False)
     np.testing.assert_array_equal(from_cdr.table, table)
     with pytest.raises(ValueError, match='not a number array'):

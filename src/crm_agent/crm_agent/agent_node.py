@@ -37,8 +37,7 @@ from crm_agent.realtime_learning import TickClock
 from crm_agent.run_outputs import RunOutputs
 from crm_agent.start_conditions import missing_inputs
 from crm_agent.twist import action_to_twist
-from sapientino_contract.cdr_fields import float_array
-from sapientino_contract.dfa_step import decode_dfa_step
+from sapientino_contract.dfa_step import dfa_step_from_cdr
 from sapientino_contract.node_main import run_node
 
 from geometry_msgs.msg import Twist
@@ -227,8 +226,7 @@ class AgentNode(Node):
         if self.outputs is None or not (self.o.lockstep or self.o.train):
             return
         try:
-            data_offset, values = float_array(data)
-            record = decode_dfa_step(values, self.learner.n_dfa_states, data_offset)
+            record = dfa_step_from_cdr(data, self.learner.n_dfa_states)
         except ValueError as error:
             self._warn(f'{_topic(name, "dfa/step")}: message dropped ({error})')
             return

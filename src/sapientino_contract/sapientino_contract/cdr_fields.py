@@ -59,12 +59,7 @@ def odometry_fields(data: bytes) -> tuple[int, tuple[float, ...], float]:
 def odometry_position_speed(data: bytes) -> tuple[float, float, float]:
     """``pose.pose.position.x``, ``.y`` (m) and ``twist.twist.linear.x`` (m/s) of a
     nav_msgs/Odometry."""
-    order = _order(data)
-    offset = _skip_string(data, order, 8)          # header.stamp (8 bytes), header.frame_id
-    offset = _skip_string(data, order, offset)     # child_frame_id
-    position = ENCAPSULATION + _align(offset, 8)
-    x, y = struct.unpack_from(order + 'dd', data, position)
-    (v,) = struct.unpack_from(order + 'd', data, position + _ODOM_TWIST_AFTER_POSITION)
+    _, (x, y, *_), v = odometry_fields(data)
     return x, y, v
 
 

@@ -9,7 +9,8 @@ A ``std_msgs/Float64MultiArray`` whose ``data`` is (docs/interfaces.md)::
 
 ``layout.data_offset`` is the length of the real-transition header (7); booleans are 0.0 or
 1.0. The monitor encodes with :func:`encode_dfa_step`; the agent, the offline trainer and the
-bag tools decode with :func:`decode_dfa_step`. Nothing else reads the array by index.
+bag tools decode with :func:`decode_dfa_step` (from the serialised message, what a raw
+subscription hands over: :func:`dfa_step_from_cdr`). Nothing else reads the array by index.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from __future__ import annotations
 from typing import Iterable, NamedTuple, Sequence
 
 import numpy as np
+
+from sapientino_contract.cdr_fields import float_array
 
 #: Numbers of the real transition before the table: episode, step, u, u_next, reward,
 #: terminal, success (``layout.data_offset``).
@@ -86,3 +89,10 @@ def decode_dfa_step(data: Sequence[float], n_states: int | None = None,
     return DfaStep(episode=int(values[0]), step=int(values[1]), dfa_state=int(values[2]),
                    next_dfa_state=int(values[3]), reward=float(values[4]),
                    terminal=bool(values[5] > 0.5), success=bool(values[6] > 0.5), table=table)
+
+
+def dfa_step_from_cdr(data: bytes, n_states: int | None = None) -> DfaStep:
+    """:func:`decode_dfa_step` of a serialised ``dfa/step`` message (its ``data_offset`` and
+    numbers read at their CDR offsets, no rclpy message built); ValueError as there."""
+    data_offset, values = float_array(data)
+    return decode_dfa_step(values, n_states, data_offset)

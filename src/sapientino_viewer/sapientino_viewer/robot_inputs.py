@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import struct
 
-from sapientino_contract.dfa_step import decode_dfa_step
+from sapientino_contract.dfa_step import dfa_step_from_cdr
 from sapientino_contract.q_values import decode_q_values
 
 from sapientino_contract.cdr_fields import (float_array, int32_data, odometry_position_speed,
@@ -34,8 +34,7 @@ def feed(view: RobotView, name: str, data: bytes, v_last: float | None = None) -
     if name == 'odom':
         view.on_odometry(*odometry_position_speed(data))
     elif name == 'dfa/step':
-        data_offset, values = float_array(data)
-        view.on_step(decode_dfa_step(values, data_offset=data_offset))
+        view.on_step(dfa_step_from_cdr(data))
     elif name == 'dfa/state':
         view.on_dfa_state(int32_data(data))
     elif name == 'agent/q_values':
