@@ -61,6 +61,10 @@ class AgentOptions(RunOptions):
     """real-time mode: seconds between commands"""
     odom_timeout: float = 0.5
     """real-time mode: odometry older than this (s) -> zero Twist"""
+    odom_predict: bool = True
+    """real-time mode: a tick with no newer odometry than the last one acted on acts on the
+    pose the last command predicts (the contract's dynamics; odometry slower than the control
+    rate), not on the old pose again"""
     step_timeout: float = 10.0
     """lockstep: restart an episode stuck this long (s)"""
     map_width: int = 0

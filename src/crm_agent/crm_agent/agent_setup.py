@@ -31,6 +31,7 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.learner import Learner
 from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
 from crm_agent.lookahead import UNSEEN, MapModel, attach_lookahead
+from crm_agent.odometry_prediction import OdometryPredictor
 from crm_agent.options import parameter_table
 from crm_agent.realtime import LatestOdometry, RealtimeAgent, RealtimeLearning
 from crm_agent.return_bounds import describe as describe_bounds, return_bounds
@@ -275,7 +276,10 @@ def build_agent(options: AgentOptions, config: DQNConfig, description: dict, ext
         options.robot_names,
         lambda features, u: int(learner.act(features[None], np.array([u]), greedy=True)[0]),
         options.episodes, options.max_episode_steps, int(description['initial']),
-        description['accepting'], description['failure'], odometry, learning, options.train)
+        description['accepting'], description['failure'], odometry, learning, options.train,
+        OdometryPredictor(extent, options.dynamics,
+                          None if map_model is None else map_model.walls).predict
+        if options.odom_predict else None)
     notes.append(('info', f'task {description.get("formula")!r}: {n_states} DFA states '
                           f'({len(decision)} decision states), map extent {extent.width} x '
                           f'{extent.height}; starting {options.episodes} {options.mode} '

@@ -170,21 +170,8 @@ class Lookahead:
         return self._codes
 
     def pose(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The robots' poses from their features, snapped where float32 rounding would change
-        what the dynamics do next: headings within 1e-3 degrees of a multiple of the turn,
-        speeds within 1e-4 of a multiple of the acceleration, positions within 1e-5 of the
-        border onto it (a heading of 4e-7 degrees along the top border would cross it)."""
-        x, y, theta, v = pose_from_features(obs, self.extent)
-        dyn = self.dyn
-        snapped = np.round(theta / dyn.turn_deg) * dyn.turn_deg
-        theta = np.where(np.abs(theta - snapped) < 1e-3, snapped % 360.0, theta)
-        snapped = np.round(v / dyn.accel) * dyn.accel
-        v = np.where(np.abs(v - snapped) < 1e-4, np.round(snapped, 12), v)
-        v = np.clip(v, dyn.v_min, dyn.v_max)
-        for coord, top in ((x, self.extent.width - 1.0), (y, self.extent.height - 1.0)):
-            coord[np.abs(coord) < 1e-5] = 0.0
-            coord[np.abs(coord - top) < 1e-5] = top
-        return x, y, theta, v
+        """The robots' poses from their features (:func:`snapped_pose`)."""
+        return snapped_pose(obs, self.extent, self.dyn)
 
     def actions(self, values: Values, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
         """Actions int64 ``[B]`` for observations ``[B, 6]`` in DFA states ``[B]``."""
@@ -220,6 +207,25 @@ class Lookahead:
         table = np.full((n, n_seq), -np.inf)
         table[robot, seq] = score
         return self.sequences[table.argmax(axis=1), 0]
+
+
+def snapped_pose(obs: np.ndarray, extent: Extent, dyn: Dynamics
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Poses (column, row, heading degrees, speed) from features ``[B, 6]``, snapped where
+    float32 rounding would change what the dynamics do next: headings within 1e-3 degrees of a
+    multiple of the turn, speeds within 1e-4 of a multiple of the acceleration, positions
+    within 1e-5 of the border onto it (a heading of 4e-7 degrees along the top border would
+    cross it)."""
+    x, y, theta, v = pose_from_features(obs, extent)
+    snapped = np.round(theta / dyn.turn_deg) * dyn.turn_deg
+    theta = np.where(np.abs(theta - snapped) < 1e-3, snapped % 360.0, theta)
+    snapped = np.round(v / dyn.accel) * dyn.accel
+    v = np.where(np.abs(v - snapped) < 1e-4, np.round(snapped, 12), v)
+    v = np.clip(v, dyn.v_min, dyn.v_max)
+    for coord, top in ((x, extent.width - 1.0), (y, extent.height - 1.0)):
+        coord[np.abs(coord) < 1e-5] = 0.0
+        coord[np.abs(coord - top) < 1e-5] = top
+    return x, y, theta, v
 
 
 def symbol_of_table(table: np.ndarray, next_state: np.ndarray, reward: np.ndarray,

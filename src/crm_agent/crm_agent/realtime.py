@@ -127,6 +127,8 @@ class RealtimeRobot:
     last_record_step: int = -1
     last: tuple[np.ndarray, int, int] | None = None   # previous tick: features, u, action
     episode_return: float = 0.0
+    acted_on: Odometry | None = None    # the measurement the last Drive started from
+    acted: Odometry | None = None       # what it acted on (acted_on, or a prediction from it)
 
 
 Policy = Callable[[np.ndarray, int], int]
@@ -168,10 +170,13 @@ class RealtimeAgent:
                  max_episode_steps: int, initial_state: int, accepting: Iterable[int],
                  failure: Iterable[int],
                  odometry: dict[str, LatestOdometry] | None = None,
-                 learning: RealtimeLearning | None = None, train: bool = False) -> None:
+                 learning: RealtimeLearning | None = None, train: bool = False,
+                 predict: Callable[[Odometry, int], Odometry] | None = None) -> None:
         """``odometry``: each robot's :class:`LatestOdometry`, when the caller already holds
         some (odometry offered before the task was known). ``train``: training episodes (with
-        greedy evaluations, ``learning.eval_every``); needs ``learning``."""
+        greedy evaluations, ``learning.eval_every``); needs ``learning``. ``predict``: a tick
+        that finds no newer odometry than the last one driven from acts on ``predict(acted,
+        action)`` instead (:mod:`crm_agent.odometry_prediction`); None: on the old one."""
         if train and learning is None:
             raise ValueError('real-time training needs a learner (learning=...)')
         odometry = odometry or {}
@@ -180,6 +185,8 @@ class RealtimeAgent:
         self.policy = policy
         self.learning = learning
         self.train = bool(train)
+        self.predict = predict
+        self.predicted = 0        # ticks that acted on a predicted pose
         self.schedule = EpisodeSchedule(
             self.train, episodes, learning.eval_every if learning and train else 0,
             learning.eval_episodes if learning else 1)
@@ -305,6 +312,11 @@ class RealtimeAgent:
             return Hold('waiting')
         if robot.phase != Phase.RUNNING:
             return Hold(robot.phase.value)
+        measured = odometry
+        if (self.predict is not None and robot.last is not None
+                and odometry is robot.acted_on and robot.acted is not None):
+            odometry = self.predict(robot.acted, robot.last[2])
+            self.predicted += 1
         if self.learning is not None:
             u = self._fold_tick(robot, odometry)
         if u in self.terminal or robot.steps >= self.max_episode_steps:
@@ -323,6 +335,7 @@ class RealtimeAgent:
         else:
             action = int(self.policy(odometry.features, u))
         robot.last = (odometry.features, u, action)
+        robot.acted_on, robot.acted = measured, odometry
         robot.steps += 1
         return Drive(action, odometry.v)
 

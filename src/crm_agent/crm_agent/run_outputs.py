@@ -99,6 +99,7 @@ class RunOutputs:
         if not self.o.lockstep:
             summary['control'] = self.clock.summary()
             summary['dropped_records'] = self.realtime.dropped_records
+            summary['predicted_ticks'] = self.realtime.predicted
         if self.transition_file is not None:
             self.transition_file.close()
             self.transition_file = None
