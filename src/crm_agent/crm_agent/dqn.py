@@ -98,9 +98,16 @@ class DQNConfig:
     """the lookahead chooses only among first actions whose policy Q-value is within this of
     the best (a trust region around the network's own choice)"""
 
+    shield: int = 3
+    """tasks with a failure state: every action (greedy and exploratory, training and
+    evaluation) is chosen among those from which some continuation of this many steps enters
+    no failure state by the map model (crm_agent.shield); 0 = off. No effect on tasks without
+    failure states"""
+
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
-    ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0, 'lookahead': 0}
+    ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0, 'lookahead': 0,
+                          'shield': 0}
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad hyperparameter."""
@@ -124,6 +131,7 @@ class DQNConfig:
             ('epsilon_decay_steps', self.epsilon_decay_steps >= 0),
             ('lookahead', 0 <= self.lookahead <= 6),
             ('lookahead_margin', self.lookahead_margin >= 0.0),
+            ('shield', 0 <= self.shield <= 6),
         ]
         for name, ok in checks:
             if not ok:

@@ -77,6 +77,8 @@ class Learner:
         #: > 0 (set by the trainer or :func:`crm_agent.checkpoint.load_checkpoint`; a learner
         #: without one acts plainly greedy).
         self.lookahead = None
+        #: crm_agent.shield.Shield (attached with the lookahead, ``config.shield``), or None
+        self.shield = None
         self._bounds_t: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def set_return_bounds(self, bounds: ReturnBounds | None) -> None:
@@ -144,14 +146,28 @@ class Learner:
         it (valued by the policy network).
         """
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.q_net.obs_dim)
+        safe = self.safe_actions(obs, dfa_state)
         if greedy:
             if self.lookahead is not None and self.config.lookahead > 0:
-                return self.lookahead.actions(self.policy_values, obs, dfa_state)
-            return self.policy_values(obs, dfa_state).argmax(axis=1).astype(np.int64)
-        actions = self.q_values(obs, dfa_state).argmax(axis=1).astype(np.int64)
+                return self.lookahead.actions(self.policy_values, obs, dfa_state, safe)
+            return _argmax(self.policy_values(obs, dfa_state), safe)
+        actions = _argmax(self.q_values(obs, dfa_state), safe)
         explore = self.rng.random(actions.shape[0]) < self.epsilon
         random_actions = self.rng.integers(0, self.n_actions, size=actions.shape[0])
+        if safe is not None:
+            unsafe = np.nonzero(explore & ~safe[np.arange(len(actions)), random_actions])[0]
+            for i in unsafe:      # a random action among the safe ones instead
+                choices = np.nonzero(safe[i])[0]
+                random_actions[i] = choices[self.rng.integers(0, len(choices))]
         return np.where(explore, random_actions, actions)
+
+    def safe_actions(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray | None:
+        """The :attr:`shield`'s safe actions bool ``[B, n_actions]``; None when nothing is
+        restricted (no shield, or every action safe for every robot)."""
+        if self.shield is None:
+            return None
+        safe = self.shield.safe(obs, dfa_state)
+        return None if safe.all() else safe
 
     def observe(self, experiences: Transitions, env_steps: int) -> list[UpdateInfo]:
         """Store experiences of ``env_steps`` real steps and train when the schedule says so."""
@@ -271,3 +287,10 @@ class Learner:
                       sizes['n_actions'], device)
         learner.load_state_dict(state)
         return learner
+
+
+def _argmax(values: np.ndarray, safe: np.ndarray | None) -> np.ndarray:
+    """The best action per row, among the ``safe`` ones when given."""
+    if safe is not None:
+        values = np.where(safe, values, -np.inf)
+    return values.argmax(axis=1).astype(np.int64)

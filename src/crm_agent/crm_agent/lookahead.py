@@ -173,13 +173,19 @@ class Lookahead:
         """The robots' poses from their features (:func:`snapped_pose`)."""
         return snapped_pose(obs, self.extent, self.dyn)
 
-    def actions(self, values: Values, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
-        """Actions int64 ``[B]`` for observations ``[B, 6]`` in DFA states ``[B]``."""
+    def actions(self, values: Values, obs: np.ndarray, dfa_state: np.ndarray,
+                safe: np.ndarray | None = None) -> np.ndarray:
+        """Actions int64 ``[B]`` for observations ``[B, 6]`` in DFA states ``[B]``; ``safe``:
+        bool ``[B, n_actions]``, the first actions allowed at all (crm_agent.shield)."""
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, 6)
         u = np.asarray(dfa_state, dtype=np.int64).reshape(-1)
         n, n_seq = obs.shape[0], self.sequences.shape[0]
         q_now = values(obs, u)
-        allowed = q_now >= q_now.max(axis=1, keepdims=True) - self.margin   # [B, A]
+        if safe is None:
+            allowed = q_now >= q_now.max(axis=1, keepdims=True) - self.margin   # [B, A]
+        else:   # the trust region among the shield's safe first actions
+            best = np.where(safe, q_now, -np.inf).max(axis=1, keepdims=True)
+            allowed = safe & (q_now >= best - self.margin)
         robot, seq = np.nonzero(allowed[:, self.sequences[:, 0]])           # candidate pairs
         x, y, theta, v = self.pose(obs)
         sim = VectorSim(self._walls_grid(), self.dyn, robot.shape[0],
@@ -253,7 +259,9 @@ def walls_from_occupancy(width: int, height: int, data) -> np.ndarray:
 def attach_lookahead(learner, model: MapModel | None, task, extent: Extent, dyn=None):
     """Give ``learner`` the lookahead its ``config.lookahead`` asks for (``task``: an
     ``automaton_monitor.task.Task``, its tables); ``None`` (plain greedy) when the config asks
-    for none or there is no model. Returns what was attached."""
+    for none or there is no model. Returns what was attached. The same model gives it the
+    shield ``config.shield`` asks for when the task has a failure state
+    (``learner.shield``, crm_agent.shield)."""
     config = learner.config
     if config.lookahead <= 0 or model is None:
         learner.lookahead = None
@@ -261,4 +269,11 @@ def attach_lookahead(learner, model: MapModel | None, task, extent: Extent, dyn=
         learner.lookahead = Lookahead(model, task.next_state, task.reward, task.terminal,
                                       extent, config.lookahead, config.lookahead_margin,
                                       config.gamma, config.idle_penalty, dyn, learner.n_actions)
+    learner.shield = None
+    if config.shield > 0 and model is not None:
+        from crm_agent.shield import Shield   # it imports this module
+        failure = np.array([u in task.dfa.failure for u in range(task.dfa.n_states)])
+        if failure.any():
+            learner.shield = Shield(model, task.next_state, task.terminal, failure, extent,
+                                    config.shield, dyn, learner.n_actions)
     return learner.lookahead

@@ -1,0 +1,120 @@
+"""A shield: actions that keep a robot out of the task's failure states (no ROS here).
+
+A task with a failure state ("never yellow", "not yellow until blue") ends an episode the
+moment the robot enters a forbidding colour. Epsilon-greedy exploration enters such cells
+again and again -- every random turn near yellow can end the episode -- so few episodes get
+far enough to find the goal, and a greedy policy whose values are not yet right near a
+forbidden cell walks into it. The shield uses what the agent already knows: the dynamics
+contract, the occupancy map's walls and the cells where a colour was seen (the lookahead's
+:class:`~crm_agent.lookahead.MapModel`). An action is *safe* when some continuation of
+``horizon`` actions starting with it enters no failure state by the model; the learner then
+chooses among safe actions only (the greedy choice, the lookahead's trust region and the
+random exploratory action alike). Where no action is safe (the robot is already committed)
+it does not restrict. A cell never entered counts as no event, so the shield can only keep a
+robot from colours it has seen; a task without failure states never restricts anything (the
+six seed tasks), and the learner's random draws are the same as without a shield there.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from crm_agent.lookahead import NO_EVENT, MapModel, snapped_pose
+from sapientino_contract.dynamics import Dynamics
+from sapientino_contract.features import Extent
+from sapientino_contract.maps import GridMap
+from sapientino_contract.vector_sim import VectorSim
+
+
+class Shield:
+    """``safe(obs, u)``: bool ``[B, n_actions]`` by ``model``, ``horizon`` steps ahead.
+
+    ``next_state``, ``terminal``: the task's tables ``[n_states, n_symbols]``;
+    ``failure``: bool ``[n_states]``, the failure states.
+    """
+
+    def __init__(self, model: MapModel, next_state: np.ndarray, terminal: np.ndarray,
+                 failure: np.ndarray, extent: Extent, horizon: int, dyn: Dynamics | None = None,
+                 n_actions: int = 5) -> None:
+        if horizon < 1:
+            raise ValueError(f'shield horizon must be >= 1, got {horizon}')
+        if (model.cols, model.rows) != (extent.width, extent.height):
+            raise ValueError(f'map model is {model.cols} x {model.rows} cells, the extent '
+                             f'{extent.width} x {extent.height}')
+        self.model = model
+        self.next_state = np.asarray(next_state, dtype=np.int64)
+        self.terminal = np.asarray(terminal, dtype=bool)
+        self.failure = np.asarray(failure, dtype=bool)
+        self.extent, self.horizon, self.n_actions = extent, int(horizon), n_actions
+        self.dyn = dyn or Dynamics(v_max=extent.v_max)
+        self.sequences = np.array(list(itertools.product(range(n_actions), repeat=horizon)),
+                                  dtype=np.int64)
+        cells = tuple(''.join('#' if w else ' ' for w in row) for row in model.walls)
+        self._grid = GridMap(cells, model.cols, model.rows, initial_cell=(0, 0))
+        self._version, self._codes, self._danger = -1, None, None
+
+    @property
+    def restricts(self) -> bool:
+        """The task has a failure state at all (else :meth:`safe` is always all True)."""
+        return bool(self.failure.any())
+
+    def _refresh(self) -> None:
+        """Event codes and the states in danger (a known symbol sequence of at most
+        ``horizon`` steps leads from them to failure), after the model changed."""
+        if self._version == self.model.version and self._codes is not None:
+            return
+        self._version = self.model.version
+        self._codes = self.model.event_codes()
+        known = np.unique(self._codes[self._codes >= 0])
+        symbols = np.concatenate([[NO_EVENT], known]).astype(np.int64)
+        danger = np.zeros(len(self.failure), dtype=bool)
+        reach = np.zeros(len(self.failure), dtype=bool)   # states that reach failure in k steps
+        reach[:] = self.failure
+        for _ in range(self.horizon):
+            # u is in danger if one known symbol (or none) takes it to a state in ``reach``
+            step_into = reach[self.next_state[:, symbols]].any(axis=1)
+            reach = reach | step_into
+            danger |= step_into
+        self._danger = danger
+
+    def safe(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
+        """bool ``[B, n_actions]``: the first actions of a continuation that stays out of
+        failure for ``horizon`` steps; all True for a robot with none (or not in danger)."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, 6)
+        u = np.asarray(dfa_state, dtype=np.int64).reshape(-1)
+        out = np.ones((obs.shape[0], self.n_actions), dtype=bool)
+        if not self.restricts:
+            return out
+        self._refresh()
+        robots = np.nonzero(self._danger[u])[0]
+        if robots.size == 0:
+            return out
+        n_seq = self.sequences.shape[0]
+        robot = np.repeat(robots, n_seq)
+        seq = np.tile(np.arange(n_seq), robots.size)
+        x, y, theta, v = snapped_pose(obs[robots], self.extent, self.dyn)
+        sim = VectorSim(self._grid, self.dyn, robot.shape[0], codes=self._codes)
+        sim.reset(np.arange(robot.shape[0]), np.repeat(x, n_seq), np.repeat(y, n_seq),
+                  np.repeat(theta, n_seq))
+        sim.v = np.repeat(v, n_seq)
+        eu = u[robot]
+        done = np.zeros(robot.shape[0], dtype=bool)
+        failed = np.zeros(robot.shape[0], dtype=bool)
+        for k in range(self.horizon):
+            codes = sim.step(np.where(done, 4, self.sequences[seq, k]))
+            symbol = np.where(codes >= 0, codes, NO_EVENT)
+            nxt = np.where(done, eu, self.next_state[eu, symbol])
+            failed |= ~done & self.failure[nxt]
+            done |= self.terminal[eu, symbol]
+            eu = nxt
+        ok = ~failed.reshape(robots.size, n_seq)
+        first = self.sequences[:, 0]
+        safe = np.zeros((robots.size, self.n_actions), dtype=bool)
+        for a in range(self.n_actions):
+            safe[:, a] = ok[:, first == a].any(axis=1)
+        none = ~safe.any(axis=1)
+        safe[none] = True
+        out[robots] = safe
+        return out
