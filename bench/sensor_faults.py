@@ -10,6 +10,9 @@ starts the robot (``--reset random``: every episode from a random free cell), ``
 mode:=realtime`` and ``agent_node mode:=eval lockstep:=false`` in a private ROS domain and
 prints one JSON line per fault: greedy success and mean steps over ``--episodes`` episodes.
 Without ``--checkpoint`` it first trains one headless (map2_easy, until solved).
+``--agent-param NAME:=VALUE`` sets an agent parameter for every run (``realtime_lookahead:=true``
+compares the lookahead with plain greedy; ``odom_predict:=false`` turns the prediction off);
+``--robot sim`` drives ``sim_node mode:=realtime`` instead (``--faults none``).
 """
 
 from __future__ import annotations
@@ -52,21 +55,50 @@ def headless_checkpoint(map_name: str, folder: Path) -> Path:
     return Path(result.best_checkpoint)
 
 
+def agent_params(pairs: list[str]) -> dict:
+    """``NAME:=VALUE`` pairs (as ``--ros-args -p``) -> parameters (true/false -> bool,
+    numbers -> int or float)."""
+    params = {}
+    for pair in pairs:
+        name, sep, value = pair.partition(':=')
+        if not sep:
+            raise SystemExit(f'--agent-param {pair!r}: expected NAME:=VALUE')
+        lowered = value.lower()
+        if lowered in ('true', 'false'):
+            params[name] = lowered == 'true'
+            continue
+        for kind in (int, float):
+            try:
+                params[name] = kind(value)
+                break
+            except ValueError:
+                continue
+        else:
+            params[name] = value
+    return params
+
+
 def run_fault(name: str, robot_args: list[str], checkpoint: Path, map_name: str,
-              episodes: int, max_steps: int, run_dir: Path, timeout: float) -> dict:
+              episodes: int, max_steps: int, run_dir: Path, timeout: float,
+              extra: dict | None = None, robot: str = 'example') -> dict:
     lease = reserve_domain()
     started = time.monotonic()
     try:
         with ProcessGroup(env={**os.environ, **lease.env()}, log_dir=run_dir / 'logs') as group:
-            group.start_python('robot', str(EXAMPLE), [
-                '--map-file', str(MAPS / f'{map_name}.txt'), '--rate', str(RATE),
-                '--time-scale', str(TIME_SCALE), '--reset', 'random', *robot_args])
+            if robot == 'sim':   # sim_node integrating as the example robot does
+                group.start_node('robot', 'sapientino_sim', 'sim_node', ros_args(params={
+                    'map': map_name, 'mode': 'realtime', 'rate': float(RATE),
+                    'dt': TIME_SCALE / RATE, 'random_start': True}))
+            else:
+                group.start_python('robot', str(EXAMPLE), [
+                    '--map-file', str(MAPS / f'{map_name}.txt'), '--rate', str(RATE),
+                    '--time-scale', str(TIME_SCALE), '--reset', 'random', *robot_args])
             group.start_node('monitor', 'automaton_monitor', 'monitor_node', ros_args(params={
                 'task': ','.join(SEED_TASKS[map_name]), 'mode': 'realtime'}))
             agent = group.start_node('agent', 'crm_agent', 'agent_node', ros_args(params={
                 'mode': 'eval', 'lockstep': False, 'checkpoint': str(checkpoint),
                 'control_period': CONTROL_PERIOD, 'odom_timeout': 0.5, 'episodes': episodes,
-                'max_episode_steps': max_steps, 'run_dir': str(run_dir)}))
+                'max_episode_steps': max_steps, 'run_dir': str(run_dir), **(extra or {})}))
             while agent.alive() and time.monotonic() - started < timeout:
                 time.sleep(0.5)
             group.stop(timeout=20.0)
@@ -75,7 +107,8 @@ def run_fault(name: str, robot_args: list[str], checkpoint: Path, map_name: str,
     finally:
         lease.release()
     summary = json.loads((run_dir / 'summary.json').read_text())
-    return {'fault': name, 'robot_args': ' '.join(robot_args),
+    return {'fault': name, 'robot': robot, 'robot_args': ' '.join(robot_args),
+            'agent_params': extra or {},
             'greedy_episodes': summary['greedy_episodes'],
             'greedy_success_rate': summary['greedy_success_rate'],
             'mean_greedy_steps': summary['mean_greedy_steps'],
@@ -91,14 +124,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--max-episode-steps', type=int, default=150)
     parser.add_argument('--faults', nargs='*', default=list(FAULTS), choices=list(FAULTS))
     parser.add_argument('--timeout', type=float, default=600.0, help='seconds per fault')
+    parser.add_argument('--agent-param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='an agent_node parameter for every run (realtime_lookahead:=true, '
+                        'odom_predict:=false, ...)')
+    parser.add_argument('--robot', default='example', choices=('example', 'sim'),
+                        help='the example robot (every fault) or sim_node mode:=realtime at '
+                        "the robot's rate and time scale (no faults: --faults none)")
     args = parser.parse_args(argv)
+    if args.robot == 'sim' and set(args.faults) != {'none'}:
+        parser.error('--robot sim injects no faults: give --faults none')
+    extra = agent_params(args.agent_param)
     folder = Path(tempfile.mkdtemp(prefix='sensor_faults_'))
     checkpoint = Path(args.checkpoint) if args.checkpoint else headless_checkpoint(
         args.map, folder / 'headless')
     for k, name in enumerate(args.faults):
         print(json.dumps(run_fault(name, FAULTS[name], checkpoint, args.map, args.episodes,
                                    args.max_episode_steps, folder / f'fault_{k}',
-                                   args.timeout)), flush=True)
+                                   args.timeout, extra, args.robot)), flush=True)
     return 0
 
 

@@ -14,6 +14,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from geometry_msgs.msg import Twist
@@ -47,6 +48,16 @@ def start_robot(g, map_name: str, reset: str = 'none'):
     return g.start_python('third_party_robot', str(EXAMPLE), [
         '--map-file', str(MAPS / f'{map_name}.txt'), '--rate', str(ROBOT_RATE),
         '--time-scale', str(TIME_SCALE), '--reset', reset])
+
+
+def start_sim(g, map_name: str, random_start: bool = True):
+    """``sim_node mode:=realtime`` integrating like the example robot: a model step of
+    ``TIME_SCALE / ROBOT_RATE`` model seconds every ``1 / ROBOT_RATE`` s (a simulator stepped
+    at the control rate itself aliases against the agent's timer: a command is sometimes
+    applied twice and the next one never)."""
+    return g.start_node('sim_node', 'sapientino_sim', 'sim_node', ros_args(params={
+        'map': map_name, 'mode': 'realtime', 'rate': float(ROBOT_RATE),
+        'dt': TIME_SCALE / ROBOT_RATE, 'random_start': random_start}))
 
 
 def start_monitor(g, task: str):
@@ -115,21 +126,36 @@ def test_training_from_scratch_in_real_time_on_a_third_party_robot(ros_graph, tm
     assert changed.mean() > 0.02, 'the greedy policy did not change'
 
 
-def test_real_time_training_from_scratch_reaches_90_percent_on_map1_easy(ros_graph, tmp_path):
+@pytest.mark.parametrize('robot,map_name,task,episodes,max_steps', [
+    ('example', 'map1_easy', 'blue', 150, 80),
+    ('example', 'map2_easy', 'blue,green', 200, 120),
+    ('sim', 'map1_easy', 'blue', 150, 80),
+])
+@pytest.mark.timeout(1800)   # map2_easy's 200 episodes take about 760 s
+def test_real_time_training_from_scratch_reaches_90_percent(ros_graph, tmp_path, robot, map_name,
+                                                            task, episodes, max_steps):
     """The issue's bar, the way bench/realtime_train.py runs it (BENCHMARKS.md, "Real-time
-    training"): 150 episodes of at most 80 ticks from random free cells of map1_easy through
-    the example robot, then the saved checkpoint greedy (plainly, as in real time) from the
-    evaluation protocol's 101 starts. About 400 s here; the benchmark reached 98 %."""
+    training"): episodes from random free cells through the example robot or ``sim_node
+    mode:=realtime`` (integrating as the robot does: a model step of ``dt`` 0.5 every 1/40 s),
+    then the saved checkpoint greedy (plainly, as in real time) from the evaluation protocol's
+    101 starts. About 400 s per map1_easy run, 760 s for map2_easy; the benchmark reached
+    98-100 %."""
     g = ros_graph
-    start_robot(g, 'map1_easy', reset='random')
-    start_monitor(g, 'blue')
-    agent = start_agent(g, tmp_path / 'run', 'map1_easy', episodes=150, max_episode_steps=80,
-                        learning_starts=200, eval_every=10, eval_episodes=1, seed=0)
-    summary = wait_exit(g, agent, timeout=STARTUP_TIMEOUT + 1200)
-    assert summary['episodes'] == 150 and summary['misaligned_steps'] == 0, summary
+    if robot == 'sim':
+        start_sim(g, map_name)
+    else:
+        start_robot(g, map_name, reset='random')
+    start_monitor(g, task)
+    agent = start_agent(g, tmp_path / 'run', map_name, episodes=episodes,
+                        max_episode_steps=max_steps, learning_starts=200, eval_every=10,
+                        eval_episodes=1, seed=0)
+    # every episode to its time limit, plus 30 % for the resets and a loaded machine
+    summary = wait_exit(g, agent, timeout=STARTUP_TIMEOUT + 1.3 * episodes * max_steps
+                        * CONTROL_PERIOD)
+    assert summary['episodes'] == episodes and summary['misaligned_steps'] == 0, summary
     trained = load_checkpoint(summary['checkpoint'])
-    task = Task.from_description(trained.dfa_description)
-    rate = success_rate(trained.learner, task, 'map1_easy')
+    task_ = Task.from_description(trained.dfa_description)
+    rate = success_rate(trained.learner, task_, map_name)
     assert rate >= 0.9, (rate, summary)
 
 
@@ -192,8 +218,7 @@ def test_sim_node_in_realtime_mode_trains_with_its_reset_service(ros_graph, tmp_
     """``sim_node mode:=realtime`` offers ``reset``: every episode starts from its start
     cell (``episode_reset`` auto = service)."""
     g = ros_graph
-    g.start_node('sim_node', 'sapientino_sim', 'sim_node', ros_args(params={
-        'map': 'map1_easy', 'mode': 'realtime', 'rate': 1.0 / CONTROL_PERIOD}))
+    start_sim(g, 'map1_easy', random_start=False)
     odoms = g.collect(Odometry, 'odom', STEP_QOS)
     g.spin_until(lambda: odoms, timeout=STARTUP_TIMEOUT, what='the simulator up')
     start_monitor(g, 'blue')
