@@ -128,18 +128,19 @@ def test_training_from_scratch_in_real_time_on_a_third_party_robot(ros_graph, tm
 
 @pytest.mark.parametrize('robot,map_name,task,episodes,max_steps', [
     ('example', 'map1_easy', 'blue', 150, 80),
-    ('example', 'map2_easy', 'blue,green', 200, 120),
+    ('example', 'map2_easy', 'blue,green', 100, 120),
     ('sim', 'map1_easy', 'blue', 150, 80),
 ])
-@pytest.mark.timeout(1800)   # map2_easy's 200 episodes take about 760 s
+@pytest.mark.timeout(1200)
 def test_real_time_training_from_scratch_reaches_90_percent(ros_graph, tmp_path, robot, map_name,
                                                             task, episodes, max_steps):
     """The issue's bar, the way bench/realtime_train.py runs it (BENCHMARKS.md, "Real-time
     training"): episodes from random free cells through the example robot or ``sim_node
     mode:=realtime`` (integrating as the robot does: a model step of ``dt`` 0.5 every 1/40 s),
     then the saved checkpoint greedy (plainly, as in real time) from the evaluation protocol's
-    101 starts. About 400 s per map1_easy run, 760 s for map2_easy; the benchmark reached
-    98-100 %."""
+    101 starts. About 400 s per run. The benchmark's learning curves (BENCHMARKS.md) first
+    reached 90 % after 30-90 episodes, and 98-100 % at the end of 150 (map1_easy) and 200
+    (map2_easy, 100 % from episode 50 on) episodes."""
     g = ros_graph
     if robot == 'sim':
         start_sim(g, map_name)
