@@ -98,8 +98,9 @@ def test_until_the_other_colour_the_shield_lifts():
     assert not before.all() and after.all()
 
 
-def learner_with_model(task, shield_horizon, seed=0):
-    config = DQNConfig(shield=shield_horizon, epsilon_start=1.0, epsilon_end=1.0)
+def learner_with_model(task, shield_horizon, seed=0, exploration=True):
+    config = DQNConfig(shield=shield_horizon, shield_exploration=exploration,
+                       epsilon_start=1.0, epsilon_end=1.0)
     learner = Learner(OBS_DIM, task.dfa.n_states, config, seed)
     attach_lookahead(learner, MapModel.from_grid(MAP, task), task, EXTENT, DYN)
     return learner
@@ -117,6 +118,16 @@ def test_exploration_and_greedy_actions_stay_safe(never):
     assert safe[greedy].all()
     unshielded = learner_with_model(never, 0).act(obs, u)
     assert not safe[unshielded].all()              # without it, random actions enter yellow
+
+
+def test_by_default_only_greedy_actions_are_shielded(never):
+    learner = learner_with_model(never, 3, exploration=False)
+    obs = features([STATES[1]] * 200)
+    u = np.full(200, never.dfa.initial)
+    safe = learner.shield.safe(obs[:1], u[:1])[0]
+    assert not safe[learner.act(obs, u)].all()     # training: epsilon-greedy as without it
+    assert safe[learner.act(obs[:1], u[:1], greedy=True)].all()
+    assert DQNConfig().shield == 3 and not DQNConfig().shield_exploration
 
 
 def test_a_task_without_failure_states_gets_no_shield_and_the_same_actions():

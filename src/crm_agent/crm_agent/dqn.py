@@ -99,10 +99,14 @@ class DQNConfig:
     the best (a trust region around the network's own choice)"""
 
     shield: int = 3
-    """tasks with a failure state: every action (greedy and exploratory, training and
-    evaluation) is chosen among those from which some continuation of this many steps enters
-    no failure state by the map model (crm_agent.shield); 0 = off. No effect on tasks without
+    """tasks with a failure state: greedy actions (evaluation, greedy episodes, the lookahead's
+    choice) are chosen among those from which some continuation of this many steps enters no
+    failure state by the map model (crm_agent.shield); 0 = off. No effect on tasks without
     failure states"""
+    shield_exploration: bool = False
+    """the shield restricts the training actions too (epsilon-greedy, random ones included).
+    Off by default: it solved two small generated maps but collapsed on the largest
+    (BENCHMARKS.md, "Generated suite")"""
 
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).

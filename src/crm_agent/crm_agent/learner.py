@@ -143,10 +143,12 @@ class Learner:
 
         Greedy calls do not touch the random generator, so evaluation does not change training.
         With ``config.lookahead`` > 0 and a :attr:`lookahead` attached, greedy actions come from
-        it (valued by the policy network).
+        it (valued by the policy network). With a :attr:`shield`, greedy actions (and with
+        ``config.shield_exploration`` the training ones) are chosen among its safe actions.
         """
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.q_net.obs_dim)
-        safe = self.safe_actions(obs, dfa_state)
+        safe = (self.safe_actions(obs, dfa_state) if greedy or self.config.shield_exploration
+                else None)
         if greedy:
             if self.lookahead is not None and self.config.lookahead > 0:
                 return self.lookahead.actions(self.policy_values, obs, dfa_state, safe)

@@ -7,12 +7,17 @@ far enough to find the goal, and a greedy policy whose values are not yet right 
 forbidden cell walks into it. The shield uses what the agent already knows: the dynamics
 contract, the occupancy map's walls and the cells where a colour was seen (the lookahead's
 :class:`~crm_agent.lookahead.MapModel`). An action is *safe* when some continuation of
-``horizon`` actions starting with it enters no failure state by the model; the learner then
-chooses among safe actions only (the greedy choice, the lookahead's trust region and the
-random exploratory action alike). Where no action is safe (the robot is already committed)
-it does not restrict. A cell never entered counts as no event, so the shield can only keep a
+``horizon`` actions starting with it enters no failure state by the model; the learner's
+greedy actions (the argmax, the lookahead's trust region) are chosen among safe actions only,
+and with ``shield_exploration`` its training actions too (the random ones included). Where no
+action is safe (the robot is already committed) it does not restrict. A cell never entered counts as no event, so the shield can only keep a
 robot from colours it has seen; a task without failure states never restricts anything (the
 six seed tasks), and the learner's random draws are the same as without a shield there.
+
+Measured (BENCHMARKS.md, "Generated suite"): acting through the shield never lowered the
+greedy success of a trained policy and took its failure-state entries to 0 on five of six
+generated maps; shielding exploration too solved two small maps but collapsed on the largest,
+so it is off by default.
 """
 
 from __future__ import annotations
