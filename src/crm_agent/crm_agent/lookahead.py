@@ -136,9 +136,7 @@ class Lookahead:
             raise ValueError(f'lookahead horizon must be >= 1, got {horizon}')
         if margin < 0:
             raise ValueError(f'lookahead margin must be >= 0, got {margin}')
-        if (model.cols, model.rows) != (extent.width, extent.height):
-            raise ValueError(f'map model is {model.cols} x {model.rows} cells, the extent '
-                             f'{extent.width} x {extent.height}')
+        check_extent(model, extent)
         self.model = model
         self.next_state = np.asarray(next_state, dtype=np.int64)
         self.reward = np.asarray(reward, dtype=np.float64)
@@ -159,8 +157,7 @@ class Lookahead:
 
     def _walls_grid(self):
         if self._grid is None:
-            cells = tuple(''.join('#' if w else ' ' for w in row) for row in self.model.walls)
-            self._grid = GridMap(cells, self.model.cols, self.model.rows, initial_cell=(0, 0))
+            self._grid = walls_grid(self.model.walls)
         return self._grid
 
     def _event_codes(self) -> np.ndarray:
@@ -213,6 +210,20 @@ class Lookahead:
         table = np.full((n, n_seq), -np.inf)
         table[robot, seq] = score
         return self.sequences[table.argmax(axis=1), 0]
+
+
+def check_extent(model: MapModel, extent: Extent) -> None:
+    """Raise ValueError unless ``model`` has the extent's size."""
+    if (model.cols, model.rows) != (extent.width, extent.height):
+        raise ValueError(f'map model is {model.cols} x {model.rows} cells, the extent '
+                         f'{extent.width} x {extent.height}')
+
+
+def walls_grid(walls: np.ndarray) -> GridMap:
+    """A map with only the walls (bool ``[rows, cols]``): what the model steps through."""
+    walls = np.asarray(walls, dtype=bool)
+    cells = tuple(''.join('#' if w else ' ' for w in row) for row in walls)
+    return GridMap(cells, walls.shape[1], walls.shape[0], initial_cell=(0, 0))
 
 
 def snapped_pose(obs: np.ndarray, extent: Extent, dyn: Dynamics

@@ -15,10 +15,9 @@ from __future__ import annotations
 import numpy as np
 
 from crm_agent.lockstep import Odometry
-from crm_agent.lookahead import snapped_pose
+from crm_agent.lookahead import snapped_pose, walls_grid
 from sapientino_contract.dynamics import Dynamics, RobotState, step, to_ros
 from sapientino_contract.features import Extent, odometry_features
-from sapientino_contract.maps import GridMap
 
 
 class OdometryPredictor:
@@ -35,8 +34,7 @@ class OdometryPredictor:
         walls = np.asarray(walls, dtype=bool)
         if walls.shape != (rows, cols):
             raise ValueError(f'walls of shape {walls.shape} for a {cols} x {rows} map extent')
-        cells = tuple(''.join('#' if wall else ' ' for wall in row) for row in walls)
-        self.grid = GridMap(cells, cols, rows, initial_cell=(0, 0))
+        self.grid = walls_grid(walls)
         self.extent, self.dyn = extent, dyn
 
     def predict(self, odometry: Odometry, action: int) -> Odometry:

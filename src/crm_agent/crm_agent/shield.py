@@ -26,10 +26,9 @@ import itertools
 
 import numpy as np
 
-from crm_agent.lookahead import NO_EVENT, MapModel, snapped_pose
+from crm_agent.lookahead import NO_EVENT, MapModel, check_extent, snapped_pose, walls_grid
 from sapientino_contract.dynamics import Dynamics
 from sapientino_contract.features import Extent
-from sapientino_contract.maps import GridMap
 from sapientino_contract.vector_sim import VectorSim
 
 
@@ -45,9 +44,7 @@ class Shield:
                  n_actions: int = 5) -> None:
         if horizon < 1:
             raise ValueError(f'shield horizon must be >= 1, got {horizon}')
-        if (model.cols, model.rows) != (extent.width, extent.height):
-            raise ValueError(f'map model is {model.cols} x {model.rows} cells, the extent '
-                             f'{extent.width} x {extent.height}')
+        check_extent(model, extent)
         self.model = model
         self.next_state = np.asarray(next_state, dtype=np.int64)
         self.terminal = np.asarray(terminal, dtype=bool)
@@ -56,8 +53,7 @@ class Shield:
         self.dyn = dyn or Dynamics(v_max=extent.v_max)
         self.sequences = np.array(list(itertools.product(range(n_actions), repeat=horizon)),
                                   dtype=np.int64)
-        cells = tuple(''.join('#' if w else ' ' for w in row) for row in model.walls)
-        self._grid = GridMap(cells, model.cols, model.rows, initial_cell=(0, 0))
+        self._grid = walls_grid(model.walls)
         self._version, self._codes, self._danger = -1, None, None
 
     @property
