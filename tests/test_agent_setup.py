@@ -46,3 +46,28 @@ def test_fine_tuning_from_a_checkpoint_without_its_buffer_is_warned_about(tmp_pa
     assert 'without.pt holds no replay buffer' in text and '--save-buffer' in text
     assert warnings(tmp_path, 'train', with_buffer=True) == []
     assert warnings(tmp_path, 'eval', with_buffer=False) == []
+
+
+def test_the_shield_comes_with_the_lookahead_and_the_live_walls(tmp_path):
+    """A checkpoint of a task with a failure state attaches a shield through its own map model
+    when loaded; the agent replaces it by one through the reconciled model (the live map's
+    walls) where it looks ahead (lockstep), and drops it where it acts plainly greedy (real
+    time without realtime_lookahead)."""
+    from crm_agent.agent_setup import attach_agent_lookahead
+    from crm_agent.lookahead import MapModel
+    task = Task.from_task_string('G(!yellow) & F blue')
+    learner = Learner(OBS_DIM, task.n_states, DQNConfig(), seed=0)
+    stored = MapModel(np.zeros((EXTENT.height, EXTENT.width), dtype=bool))
+    path = tmp_path / 'never.pt'
+    save_checkpoint(path, learner, task.to_description(), EXTENT, map_model=stored)
+    loaded = load_checkpoint(path)
+    assert loaded.learner.shield is not None and loaded.learner.shield.model is loaded.map_model
+    live = np.zeros((EXTENT.height, EXTENT.width), dtype=bool)
+    live[2, 3] = True
+    model, _ = attach_agent_lookahead(loaded.learner, AgentOptions(lockstep=True), task,
+                                      EXTENT, loaded, live)
+    assert loaded.learner.shield is not None and loaded.learner.shield.model is model
+    assert model.walls[2, 3]
+    attach_agent_lookahead(loaded.learner, AgentOptions(lockstep=False), task, EXTENT, loaded,
+                           live)
+    assert loaded.learner.shield is None and loaded.learner.lookahead is None

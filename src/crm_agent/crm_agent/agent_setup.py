@@ -176,14 +176,17 @@ def attach_agent_lookahead(learner: Learner, options: AgentOptions, task: Task, 
                            ) -> tuple[MapModel | None, list[tuple[str, str]]]:
     """The map model greedy actions look ahead through (:func:`reconcile_map_model`: the
     ``map`` topic's walls win, the checkpoint's colours kept where the walls agree), attached
-    to ``learner`` when its configuration and the mode ask for a lookahead. Returns the model
-    and what to log, ``(level, text)`` with level ``info`` or ``warning``."""
+    to ``learner`` when its configuration and the mode ask for a lookahead (and with it the
+    shield, crm_agent.shield). Returns the model and what to log, ``(level, text)`` with level
+    ``info`` or ``warning``."""
     model, source, note = reconcile_map_model(
         checkpoint.map_model if checkpoint is not None else None, map_walls,
         (extent.height, extent.width))
     notes = [note] if note else []
     lookahead = learner.config.lookahead
-    learner.lookahead = None
+    # the shield comes with the lookahead (crm_agent.lookahead.attach_lookahead), through the
+    # model reconciled here: not the one a loaded checkpoint attached
+    learner.lookahead = learner.shield = None
     if lookahead <= 0:
         return model, notes
     if not options.lockstep and not options.realtime_lookahead:
