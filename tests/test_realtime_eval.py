@@ -283,8 +283,9 @@ def test_out_of_order_and_duplicated_stamps_never_override_newer_odometry(ros_gr
     """Only odometry newer than the newest held counts: a late message with an older stamp, or
     a repeat of the newest stamp, is neither acted on nor keeps stale odometry alive."""
     g = ros_graph
+    # which message is held, not what a tick predicts from it (the next test): no prediction
     agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT},
-                               odom_timeout=1.0)
+                               odom_timeout=1.0, odom_predict=False)
     robot.v = 0.1
     robot.spin_until(lambda: any(forward_from(0.1)(m) for _, m in robot.commands),
                      timeout=30, what='the agent driving (FORWARD from v = 0.1)')
@@ -313,6 +314,27 @@ def test_out_of_order_and_duplicated_stamps_never_override_newer_odometry(ros_gr
     robot.spin_until(lambda: any(is_zero(m) for _, m in robot.commands_since(sent_at)),
                      timeout=1.0 + CONTROL_PERIOD + SLACK,
                      what='a stop while only repeats of one odometry stamp arrive')
+    assert agent.alive()
+
+
+def test_a_tick_without_newer_odometry_acts_on_the_predicted_pose(ros_graph, tmp_path):
+    """``odom_predict`` (default on) through DDS: after one measurement (v = 0.1) and nothing
+    newer, the first tick sends FORWARD from 0.1 (0.2) and the next FORWARD from the speed
+    that FORWARD predicts (0.2, so 0.3), not 0.2 again."""
+    g = ros_graph
+    agent, robot = start_graph(g, tmp_path, {0: Action.FORWARD, 1: Action.LEFT},
+                               odom_timeout=1.0)
+    robot.v = 0.0
+    robot.spin_until(lambda: any(forward_from(0.0)(m) for _, m in robot.commands),
+                     timeout=30, what='the agent driving (FORWARD from v = 0.0)')
+    robot.publishing = False
+    robot.publish(v=0.1, stamp_ns=robot.stamp_ns + 50_000_000)
+    sent_at = time.monotonic()
+    robot.spin_until(lambda: len(robot.commands_since(sent_at)) >= 4,
+                     what='commands after the last measurement')
+    acted = [round(m.linear.x, 6) for _, m in robot.commands_since(sent_at) if not is_zero(m)]
+    assert 0.2 in acted, acted
+    assert acted[acted.index(0.2):][:3] == [0.2, 0.3, 0.4], acted
     assert agent.alive()
 
 
