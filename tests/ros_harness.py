@@ -56,8 +56,9 @@ class RosHarness:
                 f'process {proc.name} exited with {proc.popen.returncode}:\n{tail(proc.log_path)}')
 
     def spin_until(self, condition: Callable[[], bool], timeout: float = 60.0,
-                   what: str = 'condition') -> None:
-        """Spin the client node until ``condition()`` holds; fail with ``what`` on timeout."""
+                   what: str = 'condition', require_alive: bool = True) -> None:
+        """Spin the client node until ``condition()`` holds; fail with ``what`` on timeout,
+        and (``require_alive``) as soon as a child process has ended."""
         deadline = time.monotonic() + timeout
         while not condition():
             if time.monotonic() > deadline:
@@ -67,7 +68,8 @@ class RosHarness:
             # it ended): look at the condition again before calling that a failure.
             if self.group.dead() and condition():
                 return
-            self.check_alive()
+            if require_alive:
+                self.check_alive()
             self.executor.spin_once(timeout_sec=0.05)
 
     def wait_matched(self, endpoint, count: int = 1, timeout: float = 60.0) -> None:

@@ -316,8 +316,13 @@ def test_eval_agent_publishes_the_q_values_of_each_state_it_acts_in(ros_graph, t
     agent = _start_agent(g, tmp_path, mode='eval', checkpoint=result.last_checkpoint,
                          episodes=2, max_episode_steps=40, record_transitions=False,
                          lookahead=0)
+    # the client takes the messages while the agent runs (its 80 actions take well under a
+    # second), then what was still in flight after it exited
+    g.spin_until(lambda: len(q_messages) >= 40 or not agent.alive(), timeout=120,
+                 what='the Q-values of 40 actions or the agent done')
     assert _wait_exit(g, agent) == 0, agent.log_path.read_text(errors='replace')
-    g.spin_until(lambda: len(q_messages) >= 40, what='the Q-values of 40 actions')
+    g.spin_until(lambda: len(q_messages) >= 40, what='the Q-values of 40 actions',
+                 require_alive=False)
     assert silent.alive() and g.node.count_publishers('ghost/cmd_vel') == 1
     assert g.node.count_publishers('ghost/agent/q_values') == 0
 
