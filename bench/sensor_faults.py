@@ -28,10 +28,10 @@ from pathlib import Path
 from sapientino_contract.maps import SEED_TASKS
 from sapientino_launch.process_group import ProcessGroup, ros_args, tail
 from sapientino_launch.ros_domain import reserve_domain
+from sapientino_launch.train import parse_agent_params
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / 'examples' / 'third_party_robot.py'
-MAPS = ROOT / 'src' / 'sapientino_sim' / 'maps'
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from realtime_train import start_robot  # noqa: E402  (bench/realtime_train.py)
 # 20 model seconds per wall second; the robot integrates at 40 Hz, the agent commands at 20 Hz.
 TIME_SCALE, RATE, CONTROL_PERIOD = 20, 40, 0.05
 FAULTS = {
@@ -55,29 +55,6 @@ def headless_checkpoint(map_name: str, folder: Path) -> Path:
     return Path(result.best_checkpoint)
 
 
-def agent_params(pairs: list[str]) -> dict:
-    """``NAME:=VALUE`` pairs (as ``--ros-args -p``) -> parameters (true/false -> bool,
-    numbers -> int or float)."""
-    params = {}
-    for pair in pairs:
-        name, sep, value = pair.partition(':=')
-        if not sep:
-            raise SystemExit(f'--agent-param {pair!r}: expected NAME:=VALUE')
-        lowered = value.lower()
-        if lowered in ('true', 'false'):
-            params[name] = lowered == 'true'
-            continue
-        for kind in (int, float):
-            try:
-                params[name] = kind(value)
-                break
-            except ValueError:
-                continue
-        else:
-            params[name] = value
-    return params
-
-
 def run_fault(name: str, robot_args: list[str], checkpoint: Path, map_name: str,
               episodes: int, max_steps: int, run_dir: Path, timeout: float,
               extra: dict | None = None, robot: str = 'example') -> dict:
@@ -85,14 +62,9 @@ def run_fault(name: str, robot_args: list[str], checkpoint: Path, map_name: str,
     started = time.monotonic()
     try:
         with ProcessGroup(env={**os.environ, **lease.env()}, log_dir=run_dir / 'logs') as group:
-            if robot == 'sim':   # sim_node integrating as the example robot does
-                group.start_node('robot', 'sapientino_sim', 'sim_node', ros_args(params={
-                    'map': map_name, 'mode': 'realtime', 'rate': float(RATE),
-                    'dt': TIME_SCALE / RATE, 'random_start': True}))
-            else:
-                group.start_python('robot', str(EXAMPLE), [
-                    '--map-file', str(MAPS / f'{map_name}.txt'), '--rate', str(RATE),
-                    '--time-scale', str(TIME_SCALE), '--reset', 'random', *robot_args])
+            # the example robot, or sim_node integrating as it does; random starts either way
+            start_robot(group, robot, map_name, float(RATE), float(TIME_SCALE), 'random',
+                        robot_args)
             group.start_node('monitor', 'automaton_monitor', 'monitor_node', ros_args(params={
                 'task': ','.join(SEED_TASKS[map_name]), 'mode': 'realtime'}))
             agent = group.start_node('agent', 'crm_agent', 'agent_node', ros_args(params={
@@ -133,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.robot == 'sim' and set(args.faults) != {'none'}:
         parser.error('--robot sim injects no faults: give --faults none')
-    extra = agent_params(args.agent_param)
+    extra = parse_agent_params(args.agent_param)
     folder = Path(tempfile.mkdtemp(prefix='sensor_faults_'))
     checkpoint = Path(args.checkpoint) if args.checkpoint else headless_checkpoint(
         args.map, folder / 'headless')

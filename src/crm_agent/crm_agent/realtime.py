@@ -313,8 +313,9 @@ class RealtimeAgent:
         if robot.phase != Phase.RUNNING:
             return Hold(robot.phase.value)
         measured = odometry
-        if (self.predict is not None and robot.last is not None
-                and odometry is robot.acted_on and robot.acted is not None):
+        # no newer odometry than the last Drive of this episode started from (acted_on and
+        # acted are set together)
+        if self.predict is not None and robot.last is not None and odometry is robot.acted_on:
             odometry = self.predict(robot.acted, robot.last[2])
             self.predicted += 1
         if self.learning is not None:

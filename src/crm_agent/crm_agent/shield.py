@@ -70,15 +70,11 @@ class Shield:
         self._codes = self.model.event_codes()
         known = np.unique(self._codes[self._codes >= 0])
         symbols = np.concatenate([[NO_EVENT], known]).astype(np.int64)
-        danger = np.zeros(len(self.failure), dtype=bool)
-        reach = np.zeros(len(self.failure), dtype=bool)   # states that reach failure in k steps
-        reach[:] = self.failure
+        reach = self.failure.copy()      # states from which failure is k known steps away
         for _ in range(self.horizon):
-            # u is in danger if one known symbol (or none) takes it to a state in ``reach``
-            step_into = reach[self.next_state[:, symbols]].any(axis=1)
-            reach = reach | step_into
-            danger |= step_into
-        self._danger = danger
+            # one known symbol (or none) takes u into ``reach``
+            reach |= reach[self.next_state[:, symbols]].any(axis=1)
+        self._danger = reach             # failure states too: no robot acts in one
 
     def safe(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
         """bool ``[B, n_actions]``: the first actions of a continuation that stays out of
