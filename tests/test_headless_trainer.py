@@ -189,3 +189,37 @@ def test_checkpoints_keep_the_map_the_robots_learned_and_the_lookahead_uses_it(t
     act = lambda obs, u: looking.learner.act(obs, u, greedy=True)  # noqa: E731
     first = evaluate(act, grid, task, n_random=5, max_steps=60)
     assert first == evaluate(act, grid, task, n_random=5, max_steps=60)
+
+
+def test_a_users_map_and_failure_task_train_with_a_shield(tmp_path):
+    """``train_headless --map FILE --task`` as the README has it, on a map that is not a seed
+    map with a task that forbids a colour: the checkpoint's learner carries the shield, its map
+    model knows yellow from exploration, and the greedy action next to a known yellow cell is
+    one of the shield's safe ones (moving on would enter it)."""
+    from sapientino_contract.dynamics import Action
+    from sapientino_contract.features import map_state_features
+    map_file = tmp_path / 'never.txt'
+    map_file.write_text('|       |\n|  yyy b|\n|       |\n')
+    run = [sys.executable, '-m', 'sapientino_train.headless_trainer']
+    done = subprocess.run(run + ['--map', str(map_file), '--task', 'G(!yellow) & F blue',
+                                 '--episodes', '12', '--robots', '4', '--max-episode-steps',
+                                 '60', '--random-start', '--eval-starts', '4', '--hidden', '8',
+                                 '--learning-starts', '20', '--no-tensorboard', '--seed', '1',
+                                 '--run-dir', str(tmp_path / 'run')],
+                          capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr
+    loaded = load_checkpoint(tmp_path / 'run' / 'checkpoints' / 'last.pt')
+    learner, task = loaded.learner, Task.from_description(loaded.dfa_description)
+    assert learner.config.shield == 3 and learner.shield is not None
+    yellow = task.symbol_index('yellow')
+    known = np.argwhere(loaded.map_model.symbols == yellow)
+    assert len(known), 'exploration never entered yellow'
+    row, col = known[0]
+    # one cell west of the known yellow cell, heading east at top speed: after FORWARD no
+    # continuation keeps out of it
+    obs = map_state_features(np.array([col - 1.0]), np.array([float(row)]), np.array([0.0]),
+                             np.array([0.4]), loaded.extent).astype(np.float32)
+    u = np.array([task.initial])
+    safe = learner.safe_actions(obs, u)
+    assert safe is not None and not safe[0, Action.FORWARD]
+    assert safe[0, learner.act(obs, u, greedy=True)[0]]
