@@ -72,7 +72,8 @@ def finish(proc, out: Path, timeout: float = 300) -> str:
     return out.read_text(errors='replace')
 
 
-def check_stored_transitions(run_dir: Path, bag_dir: Path) -> tuple[dict, int]:
+def check_stored_transitions(run_dir: Path, bag_dir: Path, sim_restarts: int = 0
+                             ) -> tuple[dict, int]:
     from automaton_monitor.task import Task
 
     from crm_agent.checkpoint import load_checkpoint
@@ -86,7 +87,9 @@ def check_stored_transitions(run_dir: Path, bag_dir: Path) -> tuple[dict, int]:
     assert len(checkpoint.learner.buffer) == len(rows) * decision
     (bag,) = list(bag_dir.iterdir())
     steps = robot_steps_from_bag(str(bag), '', checkpoint.extent)
-    cut = check_against_stream(task, rows, steps, decision, MAX_STEPS)
+    # A respawned simulator's first steps can be missing from the bag (check_against_stream).
+    cut, _ = check_against_stream(task, rows, steps, decision, MAX_STEPS,
+                                  lost_heads=sim_restarts)
     return summary, cut
 
 
@@ -105,7 +108,7 @@ def test_killed_sim_and_monitor_come_back_and_training_finishes(tmp_path):
         assert f'run.sh: {name} restarted (pid ' in text
     assert 'the simulator restarted; restarting the episode it cut' in text
     assert 'the monitor restarted; restarting the episode it cut' in text
-    summary, cut = check_stored_transitions(run_dir, bag_dir)
+    summary, cut = check_stored_transitions(run_dir, bag_dir, sim_restarts=1)
     assert summary['episodes'] == EPISODES and summary['interrupted'] is False
     assert summary['misaligned_steps'] == 0
     assert summary['restarted_after_peer_return'] == 2, summary

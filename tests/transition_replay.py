@@ -43,11 +43,16 @@ def episodes_of(rows: list[dict]) -> list[list[dict]]:
 
 def check_episode(task, steps: list[dict], events: list[str], features: list[np.ndarray],
                   decision: int, max_episode_steps: int | None = None,
-                  may_be_cut: bool = False) -> None:
-    """One episode's rows (steps 1..L) against events #0..#L and odometry features #0..#L."""
+                  may_be_cut: bool = False, first_step: int = 1) -> None:
+    """One episode's rows (steps 1..L) against events #0..#L and odometry features #0..#L.
+
+    ``first_step`` > 1: the rows from that step on, against the events and features from the
+    step before it on (the episode's head is not in the stream); the DFA state it starts from is
+    then the first row's own."""
     assert len(events) == len(features) == len(steps) + 1
-    u = task.step(task.initial, events[0] or None).u_next
-    for k, row in enumerate(steps, start=1):
+    u = (task.step(task.initial, events[0] or None).u_next if first_step == 1
+         else int(steps[0]['dfa_state']))
+    for k, row in enumerate(steps, start=first_step):
         expected = task.step(u, events[k] or None)
         assert int(row['step']) == k
         assert int(row['dfa_state']) == u
@@ -59,7 +64,7 @@ def check_episode(task, steps: list[dict], events: list[str], features: list[np.
         assert int(row['stored']) == decision
         u = expected.u_next
     if not may_be_cut and max_episode_steps is not None:
-        assert steps[-1]['terminal'] == 'True' or len(steps) == max_episode_steps
+        assert steps[-1]['terminal'] == 'True' or len(steps) + first_step - 1 == max_episode_steps
 
 
 def robot_steps_from_bag(bag: str, namespace: str, extent: Extent
@@ -91,26 +96,56 @@ def robot_steps_from_bag(bag: str, namespace: str, extent: Extent
 
 
 def check_against_stream(task, rows: list[dict], steps: list[tuple[np.ndarray, str]],
-                         decision: int, max_episode_steps: int) -> int:
+                         decision: int, max_episode_steps: int, lost_heads: int = 0
+                         ) -> tuple[int, int]:
     """Every episode of ``rows`` is a window of the robot's recorded ``steps``, and replays
     through the DFA; returns how many episodes were cut (ended neither by the task nor by the
-    time limit, as when a peer died). The window is found by the odometry itself."""
+    time limit, as when a peer died) and how many lost their head. The window is found by the
+    odometry itself.
+
+    ``lost_heads``: at most this many episodes may begin before the stream does -- their first
+    (at most :data:`MAX_LOST_HEAD`) steps missing from the bag, the rest a window of it. A
+    respawned simulator's first episode can: the recorder's subscription matches the new
+    process's publisher a moment after the agent's does, and a volatile publisher's samples
+    from before a match are not delivered to it."""
     features = np.array([f for f, _ in steps])
-    cut = 0
+    cut = headless = 0
     for episode in episodes_of(rows):
         obs = np.array([floats(r['obs']) for r in episode] + [floats(episode[-1]['next_obs'])])
-        n = len(obs)
-        starts = [i for i in range(len(steps) - n + 1)
-                  if np.allclose(features[i:i + n], obs, atol=1e-6)]
+        head = 0
+        for head in range(0, min(MAX_LOST_HEAD, len(episode) - 1) + 1):
+            n = len(obs) - head
+            starts = [i for i in range(len(steps) - n + 1)
+                      if np.allclose(features[i:i + n], obs[head:], atol=1e-6)]
+            if starts or head >= (MAX_LOST_HEAD if headless < lost_heads else 0):
+                break
         assert starts, (f'episode of robot {episode[0]["robot"]!r} (monitor episode '
                         f'{episode[0]["monitor_episode"]}, {len(episode)} steps) matches no '
-                        f'run of recorded odometry')
+                        f'run of recorded odometry'
+                        + (f' (nor with its first {MAX_LOST_HEAD} steps left out)'
+                           if headless < lost_heads else '')
+                        + f'; {_longest_matches(features, obs)}')
+        headless += head > 0
         i = starts[0]
         ended = episode[-1]['terminal'] == 'True' or len(episode) == max_episode_steps
         cut += not ended
-        check_episode(task, episode, [e for _, e in steps[i:i + n]], list(features[i:i + n]),
-                      decision, max_episode_steps, may_be_cut=True)
-    return cut
+        check_episode(task, episode[head:], [e for _, e in steps[i:i + n]],
+                      list(features[i:i + n]), decision, max_episode_steps, may_be_cut=True,
+                      first_step=head + 1)
+    return cut, headless
+
+
+def _longest_matches(features: np.ndarray, obs: np.ndarray) -> str:
+    """How much of an unmatched episode the stream holds: its longest matching head and tail."""
+    def longest(part) -> int:
+        return max((k for k in range(1, len(obs) + 1) for i in range(len(features) - k + 1)
+                    if np.allclose(features[i:i + k], part(k), atol=1e-6)), default=0)
+    return (f'longest head in the stream {longest(lambda k: obs[:k])} of {len(obs)} '
+            f'observations, longest tail {longest(lambda k: obs[len(obs) - k:])}')
+
+
+#: The most steps an episode's head may be missing from a stream (:func:`check_against_stream`).
+MAX_LOST_HEAD = 3
 
 
 def check_chained(rows: list[dict]) -> None:
