@@ -175,19 +175,23 @@ def test_bad_hyperparameters_are_named():
         DQNConfig.from_dict({'lr': 0.1})
 
 
-@pytest.mark.parametrize('fused_adam, advantage_learning, idle_penalty, idle_tolerance, bounded',
-                         [(True, 0.0, 0.0, 0.0, False), (False, 0.0, 0.0, 0.0, False),
-                          (True, 0.8, 0.0, 0.0, False), (True, 0.2, 0.05, 0.0, False),
-                          (True, 0.2, 0.05, 0.01, False), (True, 0.2, 0.05, 0.0, True)])
+@pytest.mark.parametrize(
+    'fused_adam, advantage_learning, idle_penalty, idle_tolerance, bounded, with_prior',
+    [(True, 0.0, 0.0, 0.0, False, False), (False, 0.0, 0.0, 0.0, False, False),
+     (True, 0.8, 0.0, 0.0, False, False), (True, 0.2, 0.05, 0.0, False, False),
+     (True, 0.2, 0.05, 0.01, False, False), (True, 0.2, 0.05, 0.0, True, False),
+     (True, 0.2, 0.05, 0.0, True, True)])
 def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
                                                                    advantage_learning,
                                                                    idle_penalty,
-                                                                   idle_tolerance, bounded):
+                                                                   idle_tolerance, bounded,
+                                                                   with_prior):
     """The learner's fast numpy path is the torch update, clipping, Adam and Polyak step
     (Adam as torch's fused kernel on the flat buffers, or the numpy fallback), with and
     without the advantage-learning target and the idle penalty (a third of each batch
     changed nothing; with a tolerance, a sixth changed by noise below it), and with the
-    bootstrapped value clipped to per-DFA-state return bounds (tight enough to bind)."""
+    bootstrapped value clipped to per-DFA-state return bounds (tight enough to bind), and
+    with a value prior added to the Q-values (crm_agent.map_prior)."""
     import copy
 
     rng = np.random.default_rng(0)
@@ -223,10 +227,13 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
             noisy = np.arange(size) % 6 == 0
             batch.next_obs[noisy] += rng.uniform(-0.5, 0.5, (int(noisy.sum()), 6)).astype(
                 np.float32) * idle_tolerance
+        prior = ((rng.uniform(0, 0.5, size).astype(np.float32),
+                  rng.uniform(0, 0.5, size).astype(np.float32)) if with_prior else None)
         want = update(ref, ref_target, ref_optim,
-                      Batch(*(torch.from_numpy(np.asarray(a)) for a in batch)), config, bounds)
+                      Batch(*(torch.from_numpy(np.asarray(a)) for a in batch)), config, bounds,
+                      None if prior is None else tuple(torch.from_numpy(p) for p in prior))
         update_target(ref, ref_target, config.tau)
-        got = fast.update(batch)
+        got = fast.update(batch, prior)
         fast.update_target(config.tau)
         assert got.td_loss == pytest.approx(want.td_loss, rel=1e-5)
     assert torch.equal(net.w1[:, 3], ref.w1[:, 3])  # state 3 is never a current state
@@ -242,6 +249,32 @@ def test_numpy_update_matches_the_torch_update_and_shares_the_state(fused_adam,
     with torch.no_grad():
         want_q = net(torch.ones(3, 6), torch.tensor([0, 2, 3])).numpy()
     np.testing.assert_allclose(q, want_q, rtol=1e-5, atol=1e-6)
+
+
+def test_a_value_prior_is_learned_around_not_over():
+    """With a prior the network learns Q - prior: trained on the chain to convergence, network
+    plus prior gives the chain's values whatever the prior, and the target of a transition
+    bootstraps from the next state's value with its prior."""
+    config = DQNConfig(hidden=32, gamma=GAMMA, learning_rate=3e-3, tau=0.1, policy_tau=1.0,
+                       batch_size=20, advantage_learning=0.0, idle_penalty=0.0)
+    data = all_chain_transitions()
+    prior_of = np.array([0.9, -0.4, 0.7, 0.1, 0.0], np.float32)   # far from the values
+    position_of = lambda obs: obs.argmax(1)                       # noqa: E731
+    learner = Learner(CHAIN, 1, config, seed=0)
+    learner.prior = type('Prior', (), {'values': lambda self, obs, u: prior_of[
+        position_of(obs)]})()
+    learner.buffer.add_batch(data)
+    learner.train(3000)            # the learner's own path: its prior on every sampled batch
+    q = learner.q_values(one_hot(np.arange(CHAIN - 1)), np.zeros(CHAIN - 1, np.int64))
+    want = GAMMA ** np.arange(CHAIN - 2, -1, -1)       # 1 step from the goal: 1, then gamma..
+    np.testing.assert_allclose(q[:, RIGHT], want, atol=0.03)
+    raw = learner.fast.q_values(one_hot(np.arange(CHAIN - 1)), np.zeros(CHAIN - 1, np.int64))
+    np.testing.assert_allclose(raw[:, RIGHT], want - prior_of[:CHAIN - 1], atol=0.03)
+    # The target: reward + gamma * (max next network value + next prior).
+    batch = batch_of([0.25, 1.0], [0.0, 1.0])
+    zero = lambda obs, u: torch.zeros(obs.shape[0], 5)              # noqa: E731
+    got = td_target(zero, zero, batch, config, None, torch.tensor([0.5, 0.5]))
+    torch.testing.assert_close(got, torch.tensor([0.25 + GAMMA * 0.5, 1.0]))
 
 
 def test_learning_rate_decays_linearly_on_the_env_step_schedule():

@@ -31,6 +31,7 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.learner import Learner
 from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
 from crm_agent.lookahead import UNSEEN, MapModel, attach_lookahead
+from crm_agent.map_prior import map_prior_for
 from crm_agent.odometry_prediction import OdometryPredictor
 from crm_agent.options import parameter_table
 from crm_agent.realtime import LatestOdometry, RealtimeAgent, RealtimeLearning
@@ -187,6 +188,13 @@ def attach_agent_lookahead(learner: Learner, options: AgentOptions, task: Task, 
     # the shield comes with the lookahead (crm_agent.lookahead.attach_lookahead), through the
     # model reconciled here: not the one a loaded checkpoint attached
     learner.lookahead = learner.shield = None
+    # the value prior is part of the Q-values in every mode (the learner trained with it)
+    learner.prior = map_prior_for(model, task, extent, learner.config.gamma,
+                                  learner.config.map_prior)
+    if learner.config.map_prior > 0 and model is None:
+        notes.append(('warning', f'map_prior {learner.config.map_prior} needs the walls (the '
+                                 f'map topic) or a checkpoint with a map model; neither is '
+                                 f'here: Q-values without the prior'))
     if lookahead <= 0:
         return model, notes
     if not options.lockstep and not options.realtime_lookahead:

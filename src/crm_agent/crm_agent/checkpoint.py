@@ -137,7 +137,8 @@ def load_checkpoint(path: str | Path, device: str | torch.device = 'cpu',
                      if 'map_model' in payload else None)
         dynamics = (Dynamics.from_dict(json.loads(payload['dynamics']))
                     if 'dynamics' in payload else DEFAULT_DYNAMICS)
-        if map_model is not None and learner.config.lookahead > 0:
+        if map_model is not None and (learner.config.lookahead > 0
+                                      or learner.config.map_prior > 0):
             attach_lookahead(learner, map_model, Task.from_description(description), extent,
                              dynamics)
     except (KeyError, ValueError, RuntimeError, TypeError) as exc:

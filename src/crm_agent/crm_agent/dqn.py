@@ -108,6 +108,11 @@ class DQNConfig:
     Off by default: it solved two small generated maps but collapsed on the largest
     (BENCHMARKS.md, "Generated suite")"""
 
+    map_prior: float = 0.0
+    """Q-values are the network's plus this weight times the value of a cell-level plan of the
+    task through the map model (walls, colours seen; crm_agent.map_prior): potential-based
+    shaping, the optimal policy unchanged; 0 = off"""
+
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
     ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0, 'lookahead': 0,
@@ -135,7 +140,7 @@ class DQNConfig:
             ('epsilon_decay_steps', self.epsilon_decay_steps >= 0),
             ('lookahead', 0 <= self.lookahead <= 6),
             ('lookahead_margin', self.lookahead_margin >= 0.0),
-            ('shield', 0 <= self.shield <= 6),
+            ('shield', 0 <= self.shield <= 6), ('map_prior', self.map_prior >= 0.0),
         ]
         for name, ok in checks:
             if not ok:
@@ -202,19 +207,24 @@ QValues = Callable[..., 'torch.Tensor | np.ndarray']
 
 @torch.no_grad()
 def td_target(online: QValues, target: QValues, batch: Batch | Transitions, config: DQNConfig,
-              bounds=None):
+              bounds=None, prior_next=None):
     """The (double-)DQN target ``[B]`` of ``batch``, without gradient.
 
     ``batch`` holds torch tensors (:class:`Batch`) or numpy arrays (:class:`Transitions`);
     ``online`` and ``target`` give Q-values of the same kind. ``bounds``: per-DFA-state
     ``(low, high)`` of any return (:mod:`crm_agent.return_bounds`); with
     ``config.bound_bootstrap`` the next state's value is clipped to its state's bounds.
+    ``prior_next``: ``[B]``, the value prior of the next states (crm_agent.map_prior), added
+    to ``online``'s and ``target``'s values there (the argmax is the same); the targets are then
+    those of the Q-values with the prior, ``network + prior``.
     """
     xp = torch if isinstance(batch.reward, torch.Tensor) else np
     rows = xp.arange(batch.action.shape[0], device=batch.action.device)
     next_target = target(batch.next_obs, batch.next_dfa_state)
     chooser = online(batch.next_obs, batch.next_dfa_state) if config.double_dqn else next_target
     next_value = next_target[rows, chooser.argmax(1)]
+    if prior_next is not None:
+        next_value = next_value + prior_next
     if bounds is not None and config.bound_bootstrap:
         low, high = bounds
         next_value = xp.minimum(xp.maximum(next_value, low[batch.next_dfa_state]),
@@ -236,10 +246,16 @@ def td_target(online: QValues, target: QValues, batch: Batch | Transitions, conf
 
 def update(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
            optimizer: torch.optim.Optimizer, batch: Batch, config: DQNConfig,
-           bounds: tuple[torch.Tensor, torch.Tensor] | None = None) -> UpdateInfo:
-    """One gradient step on ``batch`` (the target network is updated separately)."""
-    target = td_target(q_net, target_net, batch, config, bounds)
+           bounds: tuple[torch.Tensor, torch.Tensor] | None = None,
+           prior: tuple[torch.Tensor, torch.Tensor] | None = None) -> UpdateInfo:
+    """One gradient step on ``batch`` (the target network is updated separately).
+    ``prior``: the value prior ``[B]`` of the batch's states and next states
+    (crm_agent.map_prior); the network then learns ``Q - prior``."""
+    here, after = prior if prior is not None else (None, None)
+    target = td_target(q_net, target_net, batch, config, bounds, after)
     q_taken = q_net(batch.obs, batch.dfa_state).gather(1, batch.action[:, None]).squeeze(1)
+    if here is not None:
+        q_taken = q_taken + here
     loss = F.huber_loss(q_taken, target, delta=config.huber_delta)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()

@@ -79,6 +79,9 @@ class Learner:
         self.lookahead = None
         #: crm_agent.shield.Shield (attached with the lookahead, ``config.shield``), or None
         self.shield = None
+        #: crm_agent.map_prior.MapPrior added to every Q-value (``config.map_prior`` > 0;
+        #: attached with the lookahead), or None
+        self.prior = None
         self._bounds_t: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def set_return_bounds(self, bounds: ReturnBounds | None) -> None:
@@ -115,20 +118,30 @@ class Learner:
         return epsilon_at(self.config, self.env_steps)
 
     def q_values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
-        """Q-values [B, n_actions] (no gradient)."""
+        """Q-values [B, n_actions] (no gradient), the :attr:`prior` included."""
         if self.fast is not None:
-            return self.fast.q_values(np.asarray(obs, dtype=np.float32),
-                                      np.asarray(dfa_state, dtype=np.int64))
-        return self._torch_values(self.q_net, obs, dfa_state)
+            values = self.fast.q_values(np.asarray(obs, dtype=np.float32),
+                                        np.asarray(dfa_state, dtype=np.int64))
+        else:
+            values = self._torch_values(self.q_net, obs, dfa_state)
+        return self._with_prior(values, obs, dfa_state)
+
+    def _with_prior(self, values: np.ndarray, obs, dfa_state) -> np.ndarray:
+        if self.prior is None:
+            return values
+        return values + self.prior.values(np.asarray(obs, dtype=np.float32).reshape(
+            -1, self.q_net.obs_dim), dfa_state)[:, None]
 
     def policy_values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
         """Q-values [B, n_actions] of the policy network, the one greedy actions follow."""
         if self.policy_net is self.q_net:
             return self.q_values(obs, dfa_state)
         if self._policy_views is not None:
-            return numpy_forward(self._policy_views, np.asarray(obs, dtype=np.float32),
-                                 np.asarray(dfa_state, dtype=np.int64))[0]
-        return self._torch_values(self.policy_net, obs, dfa_state)
+            values = numpy_forward(self._policy_views, np.asarray(obs, dtype=np.float32),
+                                   np.asarray(dfa_state, dtype=np.int64))[0]
+        else:
+            values = self._torch_values(self.policy_net, obs, dfa_state)
+        return self._with_prior(values, obs, dfa_state)
 
     def _torch_values(self, net: GatedExpertQNetwork, obs: np.ndarray,
                       dfa_state: np.ndarray) -> np.ndarray:
@@ -207,11 +220,15 @@ class Learner:
         fast = self.fast
         for _ in range(n_updates):
             if fast is not None:
-                info = fast.update(self.buffer.sample_arrays(self.config.batch_size, self.rng))
+                batch = self.buffer.sample_arrays(self.config.batch_size, self.rng)
+                info = fast.update(batch, self._batch_prior(batch))
             else:
                 batch = self.buffer.sample(self.config.batch_size, self.rng)
+                prior = self._batch_prior(batch)
+                if prior is not None:
+                    prior = tuple(torch.from_numpy(p).to(self.device) for p in prior)
                 info = update(self.q_net, self.target_net, self.optimizer, batch, self.config,
-                              self._bounds_t)
+                              self._bounds_t, prior)
             self.updates += 1
             self._average_policy()
             if self.updates % self.config.target_update_every == 0:
@@ -223,6 +240,15 @@ class Learner:
         if infos:
             self.last_update = infos[-1]
         return infos
+
+    def _batch_prior(self, batch) -> tuple[np.ndarray, np.ndarray] | None:
+        """The :attr:`prior` of a batch's states and next states, or None without one."""
+        if self.prior is None:
+            return None
+        def numpy(x):
+            return x.cpu().numpy() if isinstance(x, torch.Tensor) else x
+        return (self.prior.values(numpy(batch.obs), numpy(batch.dfa_state)),
+                self.prior.values(numpy(batch.next_obs), numpy(batch.next_dfa_state)))
 
     def _average_policy(self) -> None:
         """policy <- policy + policy_tau * (online - policy), after every gradient step."""

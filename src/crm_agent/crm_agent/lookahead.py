@@ -272,7 +272,8 @@ def attach_lookahead(learner, model: MapModel | None, task, extent: Extent, dyn=
     ``automaton_monitor.task.Task``, its tables); ``None`` (plain greedy) when the config asks
     for none or there is no model. Returns what was attached. The same model gives it the
     shield ``config.shield`` asks for when the task has a failure state
-    (``learner.shield``, crm_agent.shield)."""
+    (``learner.shield``, crm_agent.shield) and the value prior ``config.map_prior`` asks for
+    (``learner.prior``, crm_agent.map_prior)."""
     config = learner.config
     if config.lookahead <= 0 or model is None:
         learner.lookahead = None
@@ -280,6 +281,8 @@ def attach_lookahead(learner, model: MapModel | None, task, extent: Extent, dyn=
         learner.lookahead = Lookahead(model, task.next_state, task.reward, task.terminal,
                                       extent, config.lookahead, config.lookahead_margin,
                                       config.gamma, config.idle_penalty, dyn, learner.n_actions)
+    from crm_agent.map_prior import map_prior_for   # it imports this module
+    learner.prior = map_prior_for(model, task, extent, config.gamma, config.map_prior)
     learner.shield = None
     if config.shield > 0 and model is not None:
         from crm_agent.shield import Shield   # it imports this module

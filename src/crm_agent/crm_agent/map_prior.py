@@ -1,0 +1,165 @@
+"""A value prior from the map model: Q = network + the value of a cell-level plan (no ROS).
+
+Why: the network starts at zero everywhere and learns a state's value only as TD backups carry
+it back from the colours; on a large map, and where a forbidden colour stands between the robot
+and its goal, the values far from the goal stay flat for many episodes (the greedy policy
+dithers at rest, LEFT/RIGHT alternating with Q-values within a few hundredths). What the agent
+already knows gives a first guess of those values: the walls, the cells where it has seen a
+colour (the lookahead's :class:`~crm_agent.lookahead.MapModel`) and the task's tables.
+
+:class:`MapPrior` solves the task on the cell graph by value iteration: from DFA state ``u`` in
+cell ``c`` a move to a free 4-neighbour ``c'`` pays the task's ``reward[u, symbol(c')]``, goes to
+``next_state[u, symbol(c')]`` and ends there when that is terminal; staying put is worth 0; a
+cell move is discounted by ``gamma ** (1 / v_max)`` (the top speed is ``v_max`` cells per step,
+so no robot gets there sooner). A cell no robot has entered counts as no event, so colours never
+seen add nothing and the prior is 0 until the goal's colour has been seen. ``prior(obs, u) =
+weight * V(u, cell(obs))``.
+
+The learner's Q-values are the network's plus the prior, everywhere: the TD targets bootstrap
+from them, the network learns the residual, greedy actions, the lookahead and the published
+Q-values see their sum. That is potential-based shaping with the prior as the potential, in the
+form of Wiewiora (2003, "Potential-based shaping and Q-value initialization are equivalent"):
+it leaves the optimal policy unchanged. The plain argmax of one state is the network's own (the
+prior is the same for every action); what moves is what the targets learn.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from crm_agent.lookahead import NO_EVENT, MapModel, check_extent
+from sapientino_contract.features import OBS_DIM, Extent
+
+#: The four cell moves (row, column).
+_MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
+
+
+class MapPrior:
+    """``values(obs, u)``: float32 ``[B]``, ``weight`` times the cell plan's value (module
+    docstring); recomputed when the colours the model has seen change.
+
+    ``next_state``, ``reward``, ``terminal``: the task's tables ``[n_states, n_symbols]``.
+    """
+
+    def __init__(self, model: MapModel, next_state: np.ndarray, reward: np.ndarray,
+                 terminal: np.ndarray, extent: Extent, gamma: float, weight: float = 1.0
+                 ) -> None:
+        if weight <= 0:
+            raise ValueError(f'map prior weight must be > 0, got {weight}')
+        check_extent(model, extent)
+        self.model = model
+        self.next_state = np.asarray(next_state, dtype=np.int64)
+        self.reward = np.asarray(reward, dtype=np.float64)
+        self.terminal = np.asarray(terminal, dtype=bool)
+        self.extent = extent
+        self.weight = float(weight)
+        self.cell_discount = float(gamma) ** (1.0 / extent.v_max)
+        self._version = -1
+        self._codes: np.ndarray | None = None
+        self._table: np.ndarray | None = None     # float32 [n_states, rows, cols]
+        self.recomputed = 0                      # how often the plan was solved (for tests)
+        self._arrival: np.ndarray | None = None
+        self._arrival_of: np.ndarray | None = None
+        self._flat_of = self._flat = self._free = None
+
+    def table(self) -> np.ndarray:
+        """``weight * V`` float32 ``[n_states, rows, cols]`` for the model as it is now."""
+        if self._version != self.model.version or self._table is None:
+            self._version = self.model.version
+            codes = np.where(self.model.symbols > NO_EVENT, self.model.symbols, NO_EVENT)
+            if self._table is None or not np.array_equal(codes, self._codes):
+                self._codes = codes
+                self._table = (self.weight * self.solve(codes)).astype(np.float32)
+                self.recomputed += 1
+        return self._table
+
+    def solve(self, symbols: np.ndarray) -> np.ndarray:
+        """V float64 ``[n_states, rows, cols]`` by value iteration on the cell graph (free cells;
+        walls 0), ``symbols`` the task symbol a step into each cell gives (0 = none)."""
+        walls = self.model.walls
+        rows, cols = walls.shape
+        n_states = self.next_state.shape[0]
+        free = ~walls
+        # Per move: the cells it can be made from, and what entering the target cell does.
+        moves = []
+        for dr, dc in _MOVES:
+            src_r, src_c = np.nonzero(free)
+            dst_r, dst_c = src_r + dr, src_c + dc
+            inside = (dst_r >= 0) & (dst_r < rows) & (dst_c >= 0) & (dst_c < cols)
+            src_r, src_c, dst_r, dst_c = (a[inside] for a in (src_r, src_c, dst_r, dst_c))
+            ok = free[dst_r, dst_c]
+            src_r, src_c, dst_r, dst_c = (a[ok] for a in (src_r, src_c, dst_r, dst_c))
+            sym = symbols[dst_r, dst_c]
+            moves.append((src_r, src_c, dst_r, dst_c, self.next_state[:, sym],
+                          self.reward[:, sym], ~self.terminal[:, sym]))
+        value = np.zeros((n_states, rows, cols))
+        g = self.cell_discount
+        for _ in range(n_states * rows * cols + 1):
+            best = np.zeros_like(value)           # staying put: 0
+            for src_r, src_c, dst_r, dst_c, u_next, r, go_on in moves:
+                q = r + g * go_on * value[u_next, dst_r[None], dst_c[None]]   # [n_states, k]
+                # each (row, column) appears once per move, so a fancy-index update is exact
+                best[:, src_r, src_c] = np.maximum(best[:, src_r, src_c], q)
+            if np.allclose(best, value, rtol=0.0, atol=1e-9):
+                return best
+            value = best
+        return value
+
+    def arrival(self) -> np.ndarray:
+        """``weight *`` the value of arriving in each cell in each DFA state, the step's event
+        included: ``reward[u, s] + g * (not terminal) * V[next_state[u, s], cell]`` with ``s``
+        the cell's symbol; float64 ``[n_states, rows, cols]``, NaN on walls."""
+        if self._version != self.model.version or self._arrival is None \
+                or self._arrival_of is not self._table:
+            table = self.table().astype(np.float64) / self.weight
+            sym = self._codes
+            n_states = table.shape[0]
+            u = np.arange(n_states)[:, None, None]
+            u_next = self.next_state[u, sym[None]]
+            rows, cols = np.indices(sym.shape)
+            arrival = self.reward[u, sym[None]] + self.cell_discount * ~self.terminal[
+                u, sym[None]] * table[u_next, rows[None], cols[None]]
+            arrival[:, self.model.walls] = np.nan
+            self._arrival, self._arrival_of = self.weight * arrival, self._table
+        return self._arrival
+
+    def values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
+        """The prior float32 ``[B]`` of observations ``[B, 6]`` in DFA states ``[B]``: the
+        :meth:`arrival` values of the four cell centres around the position, bilinearly
+        interpolated (walls left out), so that it rises as a robot moves towards a better
+        cell and falls towards a forbidden one within a cell too."""
+        arrival = self.arrival()
+        if self._flat_of is not arrival:
+            self._flat = np.nan_to_num(arrival).ravel()
+            self._free = (~np.isnan(arrival)).astype(np.float64).ravel()
+            self._flat_of = arrival
+        rows, cols = arrival.shape[1:]
+        f = np.asarray(obs, dtype=np.float64).reshape(-1, OBS_DIM)
+        # map coordinates as sapientino_contract.features.pose_from_features has them
+        x = np.clip((f[:, 0] + 1.0) / 2.0 * max(cols - 1, 1), 0.0, cols - 1.0)
+        y = np.clip((rows - 1) - (f[:, 1] + 1.0) / 2.0 * max(rows - 1, 1), 0.0, rows - 1.0)
+        u = np.asarray(dfa_state, dtype=np.int64).reshape(-1)
+        c0 = np.minimum(x.astype(np.int64), max(cols - 2, 0))     # x >= 0: floor
+        r0 = np.minimum(y.astype(np.int64), max(rows - 2, 0))
+        fx, fy = x - c0, y - r0
+        c1, r1 = np.minimum(c0 + 1, cols - 1), np.minimum(r0 + 1, rows - 1)
+        base = u * (rows * cols)
+        index = np.stack([base + r0 * cols + c0, base + r0 * cols + c1,
+                          base + r1 * cols + c0, base + r1 * cols + c1])
+        w = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy])
+        w = w * self._free[index]
+        weight = w.sum(0)
+        total = (w * self._flat[index]).sum(0)
+        own = self._flat[base + np.rint(y).astype(np.int64) * cols
+                         + np.rint(x).astype(np.int64)]
+        return np.where(weight > 1e-9, total / np.maximum(weight, 1e-9), own).astype(
+            np.float32)
+
+
+def map_prior_for(model: MapModel | None, task, extent: Extent, gamma: float, weight: float
+                  ) -> MapPrior | None:
+    """The prior ``weight`` asks for (``task``: an ``automaton_monitor.task.Task``); None for
+    weight 0 or no model."""
+    if weight <= 0 or model is None:
+        return None
+    return MapPrior(model, task.next_state, task.reward, task.terminal, extent, gamma, weight)

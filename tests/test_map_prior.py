@@ -1,0 +1,122 @@
+"""The value prior from the map model (crm_agent.map_prior)."""
+
+import numpy as np
+import pytest
+
+from automaton_monitor.task import Task
+from crm_agent.dqn import DQNConfig
+from crm_agent.learner import Learner
+from crm_agent.lookahead import MapModel, attach_lookahead
+from crm_agent.map_prior import MapPrior
+from sapientino_contract.features import OBS_DIM, Extent, map_state_features
+from sapientino_contract.maps import parse_map
+
+# 9 x 5, a wall and a row of yellow with blue at its end (gen03's task on it)
+MAP = parse_map('|         |\n|r   #    |\n|    yyyyb|\n|         |\n|         |\n')
+NEVER = 'G(!yellow) & F(blue & X F red)'
+EXTENT = Extent(MAP.cols, MAP.rows)
+GAMMA = 0.99
+
+
+@pytest.fixture(scope='module')
+def task():
+    return Task.from_task_string(NEVER)
+
+
+def reference_values(grid, task, symbols, cell_discount):
+    """The cell plan's values one (state, cell) at a time, Gauss-Seidel sweeps to a fixpoint."""
+    value = {}
+    cells = [(c, r) for r in range(grid.rows) for c in range(grid.cols)
+             if not grid.blocked_grid[r][c]]
+    for _ in range(10_000):
+        change = 0.0
+        for u in range(task.n_states):
+            for col, row in cells:
+                best = 0.0
+                for dc, dr in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                    c2, r2 = col + dc, row + dr
+                    if (c2, r2) not in cells:
+                        continue
+                    sym = symbols[r2][c2]
+                    u2 = int(task.next_state[u, sym])
+                    go_on = not task.terminal[u, sym]
+                    best = max(best, task.reward[u, sym]
+                               + cell_discount * go_on * value.get((u2, c2, r2), 0.0))
+                change = max(change, abs(best - value.get((u, col, row), 0.0)))
+                value[(u, col, row)] = best
+        if change < 1e-12:
+            return value
+    raise AssertionError('the reference did not converge')
+
+
+def test_the_prior_is_the_cell_plan_of_the_colours_seen(task):
+    model = MapModel.from_grid(MAP)
+    prior = MapPrior(model, task.next_state, task.reward, task.terminal, EXTENT, GAMMA, 0.5)
+    assert not prior.table().any()            # nothing seen: no colour, no value
+    truth = MapModel.from_grid(MAP, task)
+    model.symbols[...] = np.maximum(truth.symbols, 0)
+    model.version += 1
+    table = prior.table()
+    cell_discount = GAMMA ** (1 / EXTENT.v_max)
+    want = reference_values(MAP, task, model.symbols, cell_discount)
+    for (u, col, row), v in want.items():
+        assert table[u, row, col] == pytest.approx(0.5 * v, abs=1e-5), (u, col, row)
+    assert (table[:, MAP.blocked_grid] == 0).all()
+    # From the start state the value falls with the walking distance to blue around the
+    # yellow row (the direct way down is a failure state)...
+    u0 = task.initial
+    assert table[u0, 1, 8] > table[u0, 1, 7] > table[u0, 1, 6]
+    assert table[u0, 3, 4] < table[u0, 3, 7]
+    # ... and entering yellow earns nothing: above it, the best move is along the row.
+    assert table[u0, 1, 5] == pytest.approx(
+        cell_discount * table[u0, 1, 6] + 0.5 * task.reward[u0, 0], abs=1e-5)
+
+
+def test_it_is_solved_again_only_when_a_colour_is_seen(task):
+    model = MapModel.from_grid(MAP)
+    prior = MapPrior(model, task.next_state, task.reward, task.terminal, EXTENT, GAMMA)
+    prior.table()
+    # an empty cell entered: the model moves, the colours seen do not
+    model.observe(np.array([0.0]), np.array([0.0]), np.array([1.0]), np.array([0.0]), 0)
+    prior.table()
+    assert prior.recomputed == 1
+    blue = task.symbol_index('blue')
+    model.observe(np.array([8.0]), np.array([1.0]), np.array([8.0]), np.array([2.0]), blue)
+    table = prior.table()
+    assert prior.recomputed == 2 and table[task.initial, 1, 8] > 0
+
+
+def test_the_learner_adds_it_to_every_q_value_and_a_checkpoint_keeps_it(task, tmp_path):
+    from crm_agent.checkpoint import load_checkpoint, save_checkpoint
+
+    learner = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=8, map_prior=1.0), seed=0)
+    model = MapModel.from_grid(MAP, task)
+    attach_lookahead(learner, model, task, EXTENT)
+    assert learner.prior is not None
+    obs = map_state_features(np.array([0.0, 8.0]), np.array([0.0, 1.0]),
+                             np.array([0.0, 270.0]), np.array([0.0, 0.4]), EXTENT)
+    u = np.array([task.initial, task.initial])
+    raw = learner.fast.q_values(obs, u)
+    with_prior = learner.q_values(obs, u)
+    np.testing.assert_allclose(with_prior - raw,
+                               np.repeat(learner.prior.values(obs, u)[:, None], 5, 1),
+                               atol=1e-6)
+    assert (with_prior - raw)[1, 0] > (with_prior - raw)[0, 0] > 0   # nearer blue: more
+    np.testing.assert_allclose(learner.policy_values(obs, u) - with_prior, 0, atol=1e-6)
+    path = tmp_path / 'prior.pt'
+    save_checkpoint(path, learner, task.to_description(), EXTENT, map_model=model)
+    loaded = load_checkpoint(path)
+    assert loaded.learner.prior is not None
+    np.testing.assert_allclose(loaded.learner.q_values(obs, u), with_prior, atol=1e-6)
+    # off by default, and for old runs
+    plain = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=8), seed=0)
+    attach_lookahead(plain, model, task, EXTENT)
+    assert plain.prior is None
+
+
+def test_a_bad_weight_is_refused(task):
+    with pytest.raises(ValueError, match='map_prior'):
+        DQNConfig(map_prior=-1.0).validate()
+    with pytest.raises(ValueError, match='weight'):
+        MapPrior(MapModel.from_grid(MAP), task.next_state, task.reward, task.terminal,
+                 EXTENT, GAMMA, 0.0)
