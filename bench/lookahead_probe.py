@@ -23,6 +23,7 @@ from dataclasses import replace
 def probe(path: str, map_name: str, horizon: int, margin: float, use_true_map: bool) -> dict:
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import load_checkpoint
+    from crm_agent.loop_breaker import rollout_policy
     from sapientino_train.evaluation import evaluate
     from crm_agent.lookahead import MapModel, attach_lookahead
     from sapientino_contract.dynamics import Dynamics
@@ -39,7 +40,7 @@ def probe(path: str, map_name: str, horizon: int, margin: float, use_true_map: b
     if use_true_map or model is None:
         model = MapModel.from_grid(grid, task)
     attach_lookahead(loaded.learner, model, task, loaded.extent, dyn)
-    result = evaluate(lambda obs, u: loaded.learner.act(obs, u, greedy=True), grid, task, dyn)
+    result = evaluate(rollout_policy(loaded.learner), grid, task, dyn)
     return {'checkpoint': path, 'horizon': horizon, 'margin': margin,
             'model': 'true map' if model is not loaded.map_model else 'checkpoint',
             'success_rate': round(result.success_rate, 4),

@@ -28,6 +28,7 @@ import torch
 
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.crm import tables_from_task
+from crm_agent.loop_breaker import rollout_policy
 from sapientino_train.evaluation import evaluate
 from sapientino_train.offline_trainer import (build_dataset, episode_transitions, main as train_main,
                                        read_bag, relabel_episode)
@@ -43,7 +44,7 @@ def greedy(checkpoint_path: Path, map_name: str, max_steps: int) -> dict:
     checkpoint = load_checkpoint(checkpoint_path)
     task = Task.from_description(checkpoint.dfa_description)
     learner = checkpoint.learner
-    result = evaluate(lambda obs, u: learner.act(obs, u, greedy=True), load_map(map_name), task,
+    result = evaluate(rollout_policy(learner), load_map(map_name), task,
                       max_steps=max_steps)
     return result.to_dict()
 

@@ -41,6 +41,7 @@ from sapientino_contract.dynamics import Dynamics
 from sapientino_contract.maps import SEED_TASKS, load_map
 from sapientino_launch.process_group import ProcessGroup, ros_args, tail
 from sapientino_launch.ros_domain import reserve_domain
+from crm_agent.loop_breaker import rollout_policy
 from sapientino_train.evaluation import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,7 +54,7 @@ def evaluate_checkpoint(path: Path, map_name: str) -> dict:
     loaded = load_checkpoint(path)
     task = Task.from_description(loaded.dfa_description)
     loaded.learner.lookahead = None
-    result = evaluate(lambda obs, u: loaded.learner.act(obs, u, greedy=True), load_map(map_name),
+    result = evaluate(rollout_policy(loaded.learner), load_map(map_name),
                       task, Dynamics(v_max=loaded.extent.v_max))
     return {'eval_success_rate': round(result.success_rate, 4),
             'eval_mean_length': round(result.mean_length, 2)}

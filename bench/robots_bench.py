@@ -89,6 +89,7 @@ def measure_rate(work: Path, robots: int, total_steps: int, max_steps: int, seed
 def evaluate_checkpoint(path: Path, grid, dyn) -> tuple[object, object]:
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import CheckpointError, load_checkpoint
+    from crm_agent.loop_breaker import rollout_policy
     from sapientino_train.evaluation import evaluate
 
     try:
@@ -97,7 +98,7 @@ def evaluate_checkpoint(path: Path, grid, dyn) -> tuple[object, object]:
         return None, None  # being replaced right now: the next poll sees the new one
     learner = checkpoint.learner
     task = Task.from_description(checkpoint.dfa_description)
-    result = evaluate(lambda obs, u: learner.act(obs, u, greedy=True), grid, task, dyn)
+    result = evaluate(rollout_policy(learner), grid, task, dyn)
     return result, learner
 
 

@@ -24,6 +24,7 @@ from crm_agent.checkpoint import load_checkpoint
 from crm_agent.lookahead import attach_lookahead
 from sapientino_contract.dynamics import Dynamics
 from sapientino_contract.maps import load_map
+from crm_agent.loop_breaker import rollout_policy
 from sapientino_train.evaluation import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
             learner.config.shield = horizon
             attach_lookahead(learner, loaded.map_model, task, loaded.extent,
                              Dynamics(v_max=loaded.extent.v_max))
-            result = evaluate(lambda obs, u: learner.act(obs, u, greedy=True), grid, task,
+            result = evaluate(rollout_policy(learner), grid, task,
                               Dynamics(v_max=loaded.extent.v_max))
             print(json.dumps({'checkpoint': str(path), 'trained_with_shield': trained_with,
                               'shield': horizon, 'success': round(result.success_rate, 3),

@@ -167,6 +167,7 @@ def measure_solve(work: Path, root: Path, map_name: str, seed: int, max_steps: i
     from crm_agent.checkpoint import CheckpointError, load_checkpoint
     from sapientino_contract.dynamics import Dynamics
     from sapientino_contract.maps import load_map
+    from crm_agent.loop_breaker import rollout_policy
     from sapientino_train.evaluation import evaluate
 
     torch.set_num_threads(1)
@@ -200,7 +201,7 @@ def measure_solve(work: Path, root: Path, map_name: str, seed: int, max_steps: i
                 continue
             learner = checkpoint.learner
             task = Task.from_description(checkpoint.dfa_description)
-            result = evaluate(lambda obs, u: learner.act(obs, u, greedy=True), grid, task, dyn)
+            result = evaluate(rollout_policy(learner), grid, task, dyn)
             row = {'wall_s': round(wall, 1), 'episodes': learner.episodes,
                    'env_steps': learner.env_steps, 'success_rate': result.success_rate}
             evaluations.append(row)

@@ -265,6 +265,7 @@ def test_bad_parameters_fail_with_a_named_error(ros_graph, tmp_path):
 
 def test_a_lookahead_checkpoint_takes_the_same_greedy_path_through_the_graph(ros_graph, tmp_path):
     from crm_agent.checkpoint import load_checkpoint
+    from crm_agent.loop_breaker import rollout_policy
     from sapientino_train.evaluation import evaluate
     from sapientino_train.headless_trainer import TrainerOptions, train
     from automaton_monitor.task import Task
@@ -275,7 +276,7 @@ def test_a_lookahead_checkpoint_takes_the_same_greedy_path_through_the_graph(ros
                                   tensorboard=False, quiet=True), DQNConfig(lookahead=3))
     loaded = load_checkpoint(result.last_checkpoint)
     assert loaded.learner.lookahead is not None
-    fixed = evaluate(lambda obs, u: loaded.learner.act(obs, u, greedy=True), load_map('map1_easy'),
+    fixed = evaluate(rollout_policy(loaded.learner), load_map('map1_easy'),
                      Task.from_description(loaded.dfa_description), n_random=0, max_steps=60)
     assert fixed.fixed_start_success, 'the headless policy should reach blue from the start'
     g = ros_graph

@@ -236,6 +236,7 @@ def test_lookahead_probe_at_horizon_0_is_the_plain_greedy_evaluation(tmp_path, c
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import load_checkpoint
     from crm_agent.dqn import DQNConfig
+    from crm_agent.loop_breaker import rollout_policy
     from sapientino_train.evaluation import evaluate
     from sapientino_train.headless_trainer import TrainerOptions, train
     from sapientino_contract.maps import load_map
@@ -248,7 +249,7 @@ def test_lookahead_probe_at_horizon_0_is_the_plain_greedy_evaluation(tmp_path, c
                                  ]) == 0
     row = json.loads(capsys.readouterr().out.splitlines()[0])
     loaded = load_checkpoint(result.last_checkpoint)
-    plain = evaluate(lambda o, u: loaded.learner.act(o, u, greedy=True), load_map('map1_easy'),
+    plain = evaluate(rollout_policy(loaded.learner), load_map('map1_easy'),
                      Task.from_description(loaded.dfa_description))
     assert (row['success_rate'], row['fixed_start_length']) == (
         round(plain.success_rate, 4), plain.fixed_start_length)

@@ -46,9 +46,9 @@ class CountingLearner:
     def __init__(self, learner):
         self.inner, self.calls = learner, []
 
-    def act(self, obs, dfa_state, greedy=False):
+    def act(self, obs, dfa_state, greedy=False, **kwargs):
         self.calls.append((len(obs), greedy))
-        return self.inner.act(obs, dfa_state, greedy)
+        return self.inner.act(obs, dfa_state, greedy, **kwargs)
 
     def __getattr__(self, name):
         return getattr(self.inner, name)

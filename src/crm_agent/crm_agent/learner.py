@@ -150,7 +150,8 @@ class Learner:
             u_t = torch.as_tensor(np.asarray(dfa_state, dtype=np.int64), device=self.device)
             return net(obs_t, u_t).cpu().numpy()
 
-    def act(self, obs: np.ndarray, dfa_state: np.ndarray, greedy: bool = False) -> np.ndarray:
+    def act(self, obs: np.ndarray, dfa_state: np.ndarray, greedy: bool = False,
+            allowed: np.ndarray | None = None) -> np.ndarray:
         """Actions int64 [B] for B robots: epsilon-greedy on the online network's values, or
         greedy on the policy network's (:meth:`policy_values`).
 
@@ -158,10 +159,18 @@ class Learner:
         With ``config.lookahead`` > 0 and a :attr:`lookahead` attached, greedy actions come from
         it (valued by the policy network). With a :attr:`shield`, greedy actions (and with
         ``config.shield_exploration`` the training ones) are chosen among its safe actions.
+        ``allowed`` (greedy only): bool ``[B, n_actions]``, restricts the greedy choice further
+        (crm_agent.loop_breaker) where it leaves a safe action.
         """
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.q_net.obs_dim)
         safe = (self.safe_actions(obs, dfa_state) if greedy or self.config.shield_exploration
                 else None)
+        if greedy and allowed is not None:
+            allowed = np.asarray(allowed, dtype=bool)
+            if safe is not None:
+                both = safe & allowed
+                allowed = np.where(both.any(axis=1, keepdims=True), both, safe)
+            safe = allowed
         if greedy:
             if self.lookahead is not None and self.config.lookahead > 0:
                 return self.lookahead.actions(self.policy_values, obs, dfa_state, safe)

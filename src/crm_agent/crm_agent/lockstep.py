@@ -26,6 +26,7 @@ import numpy as np
 
 from crm_agent.crm import crm_from_rows
 from crm_agent.lookahead import symbol_of_table
+from crm_agent.loop_breaker import LoopBreaker, greedy_actions
 from crm_agent.realtime_learning import EpisodeSchedule
 from sapientino_contract.dfa_step import DfaStep
 from sapientino_contract.features import pose_from_features
@@ -240,6 +241,9 @@ class LockstepAgent:
         self.extent = extent
         self.task_tables = task_tables
         self._table_symbols: dict[bytes, int | None] = {}   # _learn_map's lookups
+        # greedy episodes do not repeat an action from a state (crm_agent.loop_breaker)
+        self.loops = (LoopBreaker(learner.n_actions)
+                      if getattr(learner.config, 'break_loops', False) else None)
 
     # -- the episode schedule (crm_agent.realtime_learning.EpisodeSchedule) -------------------
 
@@ -317,7 +321,14 @@ class LockstepAgent:
                 continue
             obs = np.stack([steps[i][1].odometry.features for i in indices])
             states = np.array([steps[i][0].dfa_state for i in indices], dtype=np.int64)
-            actions = self.learner.act(obs, states, greedy=greedy)
+            if greedy and self.loops is not None:
+                names = [steps[i][0].name for i in indices]
+                for i, name in zip(indices, names):
+                    if steps[i][1].index == 0:          # the episode's first action
+                        self.loops.reset(name)
+                actions = greedy_actions(self.learner, self.loops, names, obs, states)
+            else:
+                actions = self.learner.act(obs, states, greedy=greedy)
             for i, action in zip(indices, actions):
                 robot, step = steps[i]
                 robot.last_odometry = step.odometry

@@ -34,6 +34,7 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.options import RunOptions, add_arguments, from_arguments
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead
+from crm_agent.loop_breaker import rollout_policy
 from crm_agent.return_bounds import return_bounds
 from crm_agent.run_report import RunReport, episode_row
 from crm_agent.twist import Action
@@ -206,7 +207,7 @@ class HeadlessTrainer:
 
     def _evaluate(self, wall_start: float) -> EvalResult:
         learner = self.learner
-        result = evaluate(lambda obs, u: learner.act(obs, u, greedy=True), self.grid, self.task,
+        result = evaluate(rollout_policy(learner), self.grid, self.task,
                           self.dyn, self.options.eval_starts, self.options.eval_seed,
                           self.options.max_episode_steps)
         row = {'episode': self.finished, 'env_steps': learner.env_steps,

@@ -53,6 +53,7 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.options import RunOptions, add_arguments, from_arguments
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead, walls_from_occupancy
+from crm_agent.loop_breaker import rollout_policy
 from crm_agent.replay_buffer import Transitions
 from crm_agent.run_report import RunReport
 from crm_agent.return_bounds import describe as describe_bounds, return_bounds
@@ -659,7 +660,7 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
 
     def run_evaluation() -> dict:
         nonlocal best, best_path
-        result: EvalResult = evaluate(lambda obs, u: learner.act(obs, u, greedy=True), grid,
+        result: EvalResult = evaluate(rollout_policy(learner), grid,
                                       task, dynamics, options.eval_starts, options.eval_seed,
                                       options.max_episode_steps)
         row = {'episode': learner.episodes, 'env_steps': learner.env_steps,
