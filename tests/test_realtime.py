@@ -84,3 +84,19 @@ def test_the_episode_budget_is_shared_by_the_robots_and_then_all_are_over():
         a.on_dfa_state(name, 2)
         assert isinstance(a.control(name, 0.0, 1.0), EpisodeEnd)
     assert a.done and a.started == a.finished == 2
+
+
+def test_greedy_episodes_through_a_loop_breaker_do_not_repeat_an_action_from_a_state():
+    from crm_agent.loop_breaker import LoopBreaker
+
+    def policy(features, u, allowed):           # FORWARD unless told otherwise
+        return 1 if allowed is None else int(np.flatnonzero(allowed[0])[0])
+    a = RealtimeAgent(['a'], policy, 2, 10, initial_state=0, accepting=ACCEPTING,
+                      failure=FAILURE, loops=LoopBreaker(5))
+    running(a)
+    # the same odometry every tick (a robot that does not move): every action once, then anew
+    assert [a.control('a', 0.0, 1.0).action for _ in range(7)] == [1, 0, 2, 3, 4, 1, 0]
+    a.on_dfa_state('a', 2)
+    assert isinstance(a.control('a', 0.0, 1.0), EpisodeEnd)
+    running(a)                                  # a new episode: nothing taken yet
+    assert a.control('a', 0.0, 1.0).action == 1

@@ -31,6 +31,7 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.learner import Learner
 from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
 from crm_agent.lookahead import UNSEEN, MapModel, attach_lookahead
+from crm_agent.loop_breaker import LoopBreaker
 from crm_agent.map_prior import map_prior_for
 from crm_agent.odometry_prediction import OdometryPredictor
 from crm_agent.options import parameter_table
@@ -285,12 +286,14 @@ def build_agent(options: AgentOptions, config: DQNConfig, description: dict, ext
                                 options.eval_episodes) if options.train else None
     realtime = RealtimeAgent(
         options.robot_names,
-        lambda features, u: int(learner.act(features[None], np.array([u]), greedy=True)[0]),
+        lambda features, u, allowed=None: int(learner.act(features[None], np.array([u]),
+                                                          greedy=True, allowed=allowed)[0]),
         options.episodes, options.max_episode_steps, int(description['initial']),
         description['accepting'], description['failure'], odometry, learning, options.train,
         OdometryPredictor(extent, options.dynamics,
                           None if map_model is None else map_model.walls).predict
-        if options.odom_predict else None)
+        if options.odom_predict else None,
+        LoopBreaker(learner.n_actions) if learner.config.break_loops else None)
     notes.append(('info', f'task {description.get("formula")!r}: {n_states} DFA states '
                           f'({len(decision)} decision states), map extent {extent.width} x '
                           f'{extent.height}; starting {options.episodes} {options.mode} '

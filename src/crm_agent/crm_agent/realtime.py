@@ -30,6 +30,7 @@ import numpy as np
 from crm_agent.agent_options import EPISODE_RESETS
 from crm_agent.crm import crm_from_rows
 from crm_agent.lockstep import Odometry
+from crm_agent.loop_breaker import LoopBreaker, greedy_actions
 from crm_agent.realtime_learning import EpisodeSchedule, tick_step
 from sapientino_contract.dfa_step import DfaStep
 
@@ -171,12 +172,15 @@ class RealtimeAgent:
                  failure: Iterable[int],
                  odometry: dict[str, LatestOdometry] | None = None,
                  learning: RealtimeLearning | None = None, train: bool = False,
-                 predict: Callable[[Odometry, int], Odometry] | None = None) -> None:
+                 predict: Callable[[Odometry, int], Odometry] | None = None,
+                 loops: LoopBreaker | None = None) -> None:
         """``odometry``: each robot's :class:`LatestOdometry`, when the caller already holds
         some (odometry offered before the task was known). ``train``: training episodes (with
         greedy evaluations, ``learning.eval_every``); needs ``learning``. ``predict``: a tick
         that finds no newer odometry than the last one driven from acts on ``predict(acted,
-        action)`` instead (:mod:`crm_agent.odometry_prediction`); None: on the old one."""
+        action)`` instead (:mod:`crm_agent.odometry_prediction`); None: on the old one.
+        ``loops``: greedy episodes through this loop breaker (:mod:`crm_agent.loop_breaker`;
+        ``policy`` is then called with a third argument, the allowed actions or None)."""
         if train and learning is None:
             raise ValueError('real-time training needs a learner (learning=...)')
         odometry = odometry or {}
@@ -186,6 +190,7 @@ class RealtimeAgent:
         self.learning = learning
         self.train = bool(train)
         self.predict = predict
+        self.loops = loops
         self.predicted = 0        # ticks that acted on a predicted pose
         self.schedule = EpisodeSchedule(
             self.train, episodes, learning.eval_every if learning and train else 0,
@@ -226,6 +231,8 @@ class RealtimeAgent:
         robot.records.clear()
         robot.last = None
         robot.episode_return = 0.0
+        if self.loops is not None:
+            self.loops.reset(name)
         return True
 
     def after_episode(self, name: str, episode_reset: str, robot_can_reset: bool) -> str:
@@ -329,10 +336,17 @@ class RealtimeAgent:
             return EpisodeEnd(name, robot.steps, u in self.accepting,
                               robot.episode_return if self.learning is not None else None,
                               robot.greedy)
-        if self.learning is not None:
+        greedy = robot.greedy or not self.train
+        if self.learning is not None and not (greedy and self.loops is not None):
             action = int(self.learning.learner.act(
-                odometry.features[None], np.array([u]),
-                greedy=robot.greedy or not self.train)[0])
+                odometry.features[None], np.array([u]), greedy=greedy)[0])
+        elif self.learning is not None:
+            action = int(greedy_actions(self.learning.learner, self.loops, [name],
+                                        odometry.features[None], np.array([u]))[0])
+        elif self.loops is not None:
+            action = int(self.loops.act(
+                lambda obs, states, allowed: [self.policy(obs[0], int(states[0]), allowed)],
+                [name], odometry.features[None], np.array([u]))[0])
         else:
             action = int(self.policy(odometry.features, u))
         robot.last = (odometry.features, u, action)
