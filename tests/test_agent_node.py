@@ -306,7 +306,8 @@ def test_eval_agent_publishes_the_q_values_of_each_state_it_acts_in(ros_graph, t
     result = train(TrainerOptions(map='map2_easy', episodes=3, robots=2, max_episode_steps=30,
                                   eval_every=0, eval_starts=4, run_dir=str(tmp_path / 'h'),
                                   tensorboard=False, quiet=True),
-                   DQNConfig(hidden=16, learning_starts=10, batch_size=16, lookahead=0))
+                   DQNConfig(hidden=16, learning_starts=10, batch_size=16, lookahead=0,
+                             break_loops=False))   # the argmax itself, even where it loops
     learner = load_checkpoint(result.last_checkpoint)
     g = ros_graph
     _, odoms = _graph_with_recorders(g, {'map': 'map2_easy'})
