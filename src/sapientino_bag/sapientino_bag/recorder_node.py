@@ -53,7 +53,10 @@ from sapientino_bag.recover import recover_bag
 from sapientino_bag.topic_selection import TopicSelection, absolute
 from sapientino_contract.node_main import run_node
 
-QUEUE_DEPTH = 100
+#: Messages per topic the middleware keeps between two takes: a recorder starved of CPU for a
+#: moment (a loaded 2-core machine) must not lose the oldest ones; 1000 is over 3 s of the
+#: fastest lockstep training's steps.
+QUEUE_DEPTH = 1000
 # What the episode table needs decoded while recording (odometry is left to `bag episodes`).
 EPISODE_TYPES = {STEP_TOPIC: ('std_msgs/msg/Float64MultiArray', Float64MultiArray),
                  COLOUR_TOPIC: ('std_msgs/msg/String', String)}

@@ -43,7 +43,10 @@ from sapientino_bag.qos_profile import adapt_offer_to_recorded
 from sapientino_bag.recorder_node import qos_to_rclpy
 from sapientino_contract.node_main import run_node
 
-QUEUE_DEPTH = 100
+#: History of each replay publisher: a reliable publisher drops its oldest unacknowledged
+#: message when the history is full, so a subscriber starved of CPU for a moment would miss
+#: messages at the recorded rate with a short one.
+QUEUE_DEPTH = 1000
 CLOCK_TOPIC = '/clock'
 # Topics every node publishes and nothing in the graph needs to hear from a replay.
 INFRASTRUCTURE = ('/rosout', '/parameter_events')
