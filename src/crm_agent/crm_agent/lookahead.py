@@ -138,9 +138,7 @@ class Lookahead:
             raise ValueError(f'lookahead margin must be >= 0, got {margin}')
         check_extent(model, extent)
         self.model = model
-        self.next_state = np.asarray(next_state, dtype=np.int64)
-        self.reward = np.asarray(reward, dtype=np.float64)
-        self.terminal = np.asarray(terminal, dtype=bool)
+        self.next_state, self.reward, self.terminal = task_tables(next_state, reward, terminal)
         self.extent = extent
         self.horizon = int(horizon)
         self.margin = float(margin)
@@ -210,6 +208,13 @@ class Lookahead:
         table = np.full((n, n_seq), -np.inf)
         table[robot, seq] = score
         return self.sequences[table.argmax(axis=1), 0]
+
+
+def task_tables(next_state, reward, terminal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The task's tables ``[n_states, n_symbols]`` as the models here use them: next state
+    int64, reward float64, terminal bool."""
+    return (np.asarray(next_state, dtype=np.int64), np.asarray(reward, dtype=np.float64),
+            np.asarray(terminal, dtype=bool))
 
 
 def check_extent(model: MapModel, extent: Extent) -> None:

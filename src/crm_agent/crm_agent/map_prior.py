@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from crm_agent.lookahead import NO_EVENT, MapModel, check_extent
+from crm_agent.lookahead import NO_EVENT, MapModel, check_extent, task_tables
 from sapientino_contract.features import OBS_DIM, Extent
 
 #: The four cell moves (row, column).
@@ -48,9 +48,7 @@ class MapPrior:
             raise ValueError(f'map prior weight must be > 0, got {weight}')
         check_extent(model, extent)
         self.model = model
-        self.next_state = np.asarray(next_state, dtype=np.int64)
-        self.reward = np.asarray(reward, dtype=np.float64)
-        self.terminal = np.asarray(terminal, dtype=bool)
+        self.next_state, self.reward, self.terminal = task_tables(next_state, reward, terminal)
         self.extent = extent
         self.weight = float(weight)
         self.cell_discount = float(gamma) ** (1.0 / extent.v_max)
