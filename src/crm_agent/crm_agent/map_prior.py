@@ -12,8 +12,9 @@ cell ``c`` a move to a free 4-neighbour ``c'`` pays the task's ``reward[u, symbo
 ``next_state[u, symbol(c')]`` and ends there when that is terminal; staying put is worth 0; a
 cell move is discounted by ``gamma ** (1 / v_max)`` (the top speed is ``v_max`` cells per step,
 so no robot gets there sooner). A cell no robot has entered counts as no event, so colours never
-seen add nothing and the prior is 0 until the goal's colour has been seen. ``prior(obs, u) =
-weight * V(u, cell(obs))``.
+seen add nothing and the prior is 0 until the goal's colour has been seen. ``prior(obs, u)`` is
+``weight`` times the value of arriving in the cells around the position (the step's event and
+``V`` after it, :meth:`MapPrior.arrival`), interpolated bilinearly between cell centres.
 
 The learner's Q-values are the network's plus the prior, everywhere: the TD targets bootstrap
 from them, the network learns the residual, greedy actions, the lookahead and the published
