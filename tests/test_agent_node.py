@@ -315,11 +315,15 @@ def test_eval_agent_publishes_the_q_values_of_each_state_it_acts_in(ros_graph, t
                            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     silent = _start_agent(g, tmp_path, name='agent_silent', robots=['ghost'], q_values=False,
                           run_dir=str(tmp_path / 'silent'))
+    # 20 episodes of 40 steps: the agent starts acting as soon as it has the DFA and the map,
+    # and samples it publishes before it has matched this client's reader (volatile QoS), or
+    # that are still in flight when it exits, never arrive; 800 actions leave far more than 40
+    # in between whatever the discovery timing.
     agent = _start_agent(g, tmp_path, mode='eval', checkpoint=result.last_checkpoint,
-                         episodes=2, max_episode_steps=40, record_transitions=False,
+                         episodes=20, max_episode_steps=40, record_transitions=False,
                          lookahead=0)
-    # the client takes the messages while the agent runs (its 80 actions take well under a
-    # second), then what was still in flight after it exited
+    # the client takes the messages while the agent runs, then what was still in flight after
+    # it exited
     g.spin_until(lambda: len(q_messages) >= 40 or not agent.alive(), timeout=120,
                  what='the Q-values of 40 actions or the agent done')
     assert _wait_exit(g, agent) == 0, agent.log_path.read_text(errors='replace')
