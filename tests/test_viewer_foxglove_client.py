@@ -203,3 +203,75 @@ def test_replay_view_plays_a_bag_to_foxglove_with_every_topic_of_the_layout(ros_
         assert (odom['pose']['pose']['position']['x'],
                 odom['pose']['pose']['position']['y']) == (published.x, published.y)
     assert {d['formula'] for d in got['/viewer/dfa']} == {formula}
+
+
+def test_recorder_viewer_node_forwards_the_recorders_bytes_without_a_reader_of_its_own(
+        ros_graph, tmp_path):
+    """``recorder_viewer_node`` (what ``./run.sh --view`` starts when it records): a client
+    watching ``/odom`` and ``/cmd_vel`` gets them decoded as published, while those topics have
+    no reader but the recorder's (the viewer forwards what the recorder takes); the latched
+    ``dfa/state`` keeps a reader of the viewer's, so a client connecting later still gets its
+    value; the bag holds every message."""
+    g = ros_graph
+    g.start_node('sim', 'sapientino_sim', 'sim_node',
+                 ros_args(params={'map': 'map2_easy', 'mode': 'lockstep'}))
+    g.start_node('monitor', 'automaton_monitor', 'monitor_node',
+                 ros_args(params={'task': 'blue,green', 'mode': 'lockstep'}))
+    odom = g.collect(Odometry, 'odom', STEP_QOS)
+    states = g.collect(Int32, 'dfa/state', LATCHED_QOS)
+    cmd = g.node.create_publisher(Twist, 'cmd_vel', STEP_QOS)
+    g.spin_until(lambda: g.node.count_publishers('dfa/state') >= 1 and states,
+                 timeout=60.0, what='dfa/state latched')
+    bag_dir = tmp_path / 'bag'
+    viewer, address = start_viewer(g, name='recorder_viewer', executable='recorder_viewer_node',
+                                   output=str(bag_dir))
+    g.spin_until(lambda: 'recording /cmd_vel' in viewer.log_path.read_text()
+                 and 'recording /odom' in viewer.log_path.read_text(), timeout=60.0,
+                 what='the recorder subscribing')
+    g.spin_until(lambda: g.node.count_subscribers('dfa/state') >= 2, timeout=40.0,
+                 what='the recorder subscribing to dfa/state')
+    readers = {t: g.node.count_subscribers(t) for t in ('odom', 'cmd_vel', 'dfa/state')}
+    client = g.group.start('client', [*node_client(), 'subscribe', address, ','.join(TOPICS),
+                                      '1', '60'])
+    g.spin_until(lambda: 'forwarding /odom (from the recorder)' in viewer.log_path.read_text()
+                 and 'forwarding /cmd_vel (from the recorder)' in viewer.log_path.read_text()
+                 and 'forwarding /dfa/state\n' in viewer.log_path.read_text(), timeout=40.0,
+                 what='the viewer forwarding for the client')
+    sent = []
+    for i in range(5):
+        msg = Twist()
+        msg.linear.x = 0.1 * (i + 1)
+        msg.angular.z = (-1.0) ** i * math.radians(30)
+        cmd.publish(msg)
+        sent.append((msg.linear.x, msg.angular.z))
+        g.spin_until(lambda: len(odom) >= i + 1, what=f'odometry of step {i + 1}')
+        # no reader more than before the client came, except the viewer's of dfa/state
+        assert {t: g.node.count_subscribers(t) for t in readers} == {
+            **readers, 'dfa/state': readers['dfa/state'] + 1}
+    g.spin_until(lambda: client.popen.poll() is not None, timeout=40.0,
+                 what='the Foxglove client receiving each topic')
+    assert client.popen.returncode == 0, client.log_path.read_text()[-3000:]
+    lines = events(client.log_path)
+    got = {t: [e['decoded'] for e in lines if e['event'] == 'message' and e['topic'] == t]
+           for t in TOPICS}
+    by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in odom}
+    for decoded in got['/odom']:
+        stamp = decoded['header']['stamp']
+        p, q = decoded['pose']['pose']['position'], \
+            by_stamp[(stamp['sec'], stamp['nanosec'])].pose.pose.position
+        assert (p['x'], p['y']) == (q.x, q.y)
+    decoded_cmds = [(d['linear']['x'], d['angular']['z']) for d in got['/cmd_vel']]
+    assert decoded_cmds and decoded_cmds == sent[:len(decoded_cmds)]
+    assert [d['data'] for d in got['/dfa/state']][:1] == [states[-1].data]
+
+    viewer.popen.send_signal(signal.SIGINT)
+    g.spin_until(lambda: not viewer.alive(), timeout=30.0, what='recorder_viewer_node to exit',
+                 require_alive=False)
+    assert viewer.popen.returncode == 0, viewer.log_path.read_text()[-3000:]
+    assert 'bag closed' in viewer.log_path.read_text()
+    recorded = [m for _, m in BagReader(bag_dir).decoded(['/odom'])]
+    assert [(m.pose.pose.position.x, m.pose.pose.position.y) for m in recorded] == \
+        [(m.pose.pose.position.x, m.pose.pose.position.y) for m in odom]
+    recorded_cmds = [(m.linear.x, m.angular.z) for _, m in BagReader(bag_dir).decoded(
+        ['/cmd_vel'])]
+    assert recorded_cmds == sent

@@ -14,8 +14,8 @@ CLIENT_DIR = Path(__file__).parent / 'foxglove_client'
 ADDRESS = re.compile(r'Foxglove WebSocket server on (ws://[^ ]+)')
 
 
-def start_viewer(ros_graph, name: str = 'viewer', **params):
-    proc = ros_graph.start_node(name, 'sapientino_viewer', 'viewer_node',
+def start_viewer(ros_graph, name: str = 'viewer', executable: str = 'viewer_node', **params):
+    proc = ros_graph.start_node(name, 'sapientino_viewer', executable,
                                 ros_args(params={'port': 0, **params}))
     found = []
 

@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'viewer_node = sapientino_viewer.viewer_node:main',
+            'recorder_viewer_node = sapientino_viewer.recorder_viewer_node:main',
             'snapshot = sapientino_viewer.snapshot:main',
         ],
     },

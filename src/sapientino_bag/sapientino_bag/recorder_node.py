@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import importlib
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from rclpy.callback_groups import CallbackGroup
@@ -166,6 +167,10 @@ class RecorderNode(Node):
         self.skipped: set[str] = set()
         self.matched: dict[str, int] = {}
         self._last_write_error = 0.0
+        #: Called with every batch written, ``[(log_time, topic, data, info), ...]`` in order of
+        #: reception: a viewer in the same process forwards these bytes instead of taking them
+        #: a second time (:mod:`sapientino_viewer.recorder_viewer_node`).
+        self.batch_listeners: list[Callable[[list], None]] = []
         self.batch_group = TakenInBatches()
         batch_period = float(param('batch_period').value)
         if not 0.0 < batch_period <= 1.0:
@@ -261,6 +266,13 @@ class RecorderNode(Node):
         for log_time, topic, data, info in batch:
             self.record(topic, data, log_time, info)
         self.writer.poll()
+        if batch:
+            for listener in self.batch_listeners:
+                try:
+                    listener(batch)
+                except Exception as exc:  # noqa: BLE001 - a viewer's fault must not stop recording
+                    self.get_logger().error(f'batch listener {listener!r}: {exc!r}; the '
+                                            f'recording goes on', throttle_duration_sec=30.0)
 
     def record(self, topic: str, data: bytes, log_time: int, info: dict) -> None:
         cls = self.episode_types.get(topic)

@@ -50,6 +50,8 @@ RESPAWN_LIMIT = 10
 RESPAWN_DELAY_S = 1.0
 #: What ./run.sh was asked to do, in the run folder: what --resume starts again.
 LAUNCH_FILE = 'launch.json'
+#: The processes that write the bag: stopped last, so that they see everything.
+RECORDERS = ('recorder_node', 'recorder_viewer_node')
 #: --resume: the simulators' seeds move on by this much per resume (their random starts do not
 #: repeat the first episodes'; the learner's own generators continue from the checkpoint).
 RESUME_SEED_STRIDE = 1000
@@ -211,18 +213,27 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
             'task': task, 'mode': 'lockstep'})
         group.start_node(f'monitor_node{suffix}', 'automaton_monitor', 'monitor_node',
                          ['--ros-args', '--params-file', str(mon_params), *ns_args])
+    viewer = None
+    if args.view is not None:
+        viewer_params = write_params(layout.params_dir / 'viewer.yaml', {'port': args.view})
+        # Recording too: the viewer lives in the recorder's process and forwards the bytes the
+        # recorder takes (no second reader of every topic for the publishers to serve).
+        viewer = 'recorder_viewer_node' if layout.bag_dir is not None else 'viewer_node'
     if layout.bag_dir is not None:
         # append: a respawned recorder (or a resumed run) continues the bag in a new split.
         rec_params = write_params(layout.params_dir / 'recorder.yaml',
                                   {'output': str(layout.bag_dir), 'append': True})
-        group.start_node('recorder_node', 'sapientino_bag', 'recorder_node',
-                         ['--ros-args', '--params-file', str(rec_params)])
-    if args.view is not None:
-        viewer_params = write_params(layout.params_dir / 'viewer.yaml', {'port': args.view})
-        group.start_node('viewer_node', 'sapientino_viewer', 'viewer_node',
+        package, name = (('sapientino_viewer', viewer) if viewer
+                         else ('sapientino_bag', 'recorder_node'))
+        group.start_node(name, package, name, ['--ros-args', '--params-file', str(rec_params),
+                                               *(['--params-file', str(viewer_params)]
+                                                 if viewer else [])])
+    elif viewer:
+        group.start_node(viewer, 'sapientino_viewer', viewer,
                          ['--ros-args', '--params-file', str(viewer_params)])
+    if viewer:
         print(f'run.sh: Foxglove viewer on ws://127.0.0.1:{args.view} (layout: '
-              f'foxglove/sapientino_layout.json; log {layout.log_dir / "viewer_node.log"})',
+              f'foxglove/sapientino_layout.json; log {layout.log_dir / f"{viewer}.log"})',
               flush=True)
     agent = {
         'mode': 'train', 'episodes': args.episodes, 'max_episode_steps': args.max_episode_steps,
@@ -296,7 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     save_launch(layout, args, task)
     for pkg, exe in (('sapientino_sim', 'sim_node'), ('automaton_monitor', 'monitor_node'),
                      ('crm_agent', 'agent_node'), ('sapientino_bag', 'recorder_node'),
-                     *([('sapientino_viewer', 'viewer_node')] if args.view is not None else [])):
+                     *([('sapientino_viewer', 'viewer_node'),
+                        ('sapientino_viewer', 'recorder_viewer_node')]
+                       if args.view is not None else [])):
         find_executable(pkg, exe)  # fail before starting anything if one is missing
 
     lease = reserve_domain()
@@ -345,10 +358,10 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         # Agent first (it saves), then the robots, the recorder last so it sees everything.
         order = sorted(group.processes, key=lambda p: (p.name != 'agent_node',
-                                                       p.name == 'recorder_node'))
+                                                       p.name in RECORDERS))
         for proc in order:
             single = ProcessGroup(processes=[proc])
-            single.stop(timeout=20.0 if proc.name in ('agent_node', 'recorder_node') else 5.0)
+            single.stop(timeout=20.0 if proc.name in ('agent_node', *RECORDERS) else 5.0)
         lease.release()
     print_summary(layout, time.monotonic() - started)
     return status

@@ -34,6 +34,7 @@ from foxglove import Schema
 from foxglove.channels import SceneUpdateChannel
 from foxglove.websocket import Capability
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
 
 from sapientino_bag.message_definition import full_definition
 from sapientino_bag.qos_profile import adapt_request_to_offers
@@ -90,6 +91,8 @@ class ForwardedTopic:
     type_name: str
     channel: foxglove.Channel
     subscription: object = None
+    #: Its messages come from the recorder of this process (no subscription of the viewer's).
+    fed: bool = False
 
 
 @dataclass
@@ -119,8 +122,11 @@ def robot_namespace(topic: str) -> str | None:
 class ViewerNode(Node):
     """Discovers topics, advertises them, forwards what clients subscribe to."""
 
-    def __init__(self) -> None:
+    def __init__(self, recorder=None) -> None:
+        """``recorder``: a :class:`sapientino_bag.recorder_node.RecorderNode` of this process
+        whose batches carry the volatile topics it records (see :meth:`forward_batch`)."""
         super().__init__('viewer')
+        self.recorder = recorder
         self.declare_parameter('host', '127.0.0.1')
         self.declare_parameter('port', 8765)
         self.declare_parameter('allow_client_publish', False)
@@ -162,6 +168,8 @@ class ViewerNode(Node):
         self.batch_timer = self.create_timer(float(param('batch_period').value),
                                              self.take_and_forward)
         self.batch_timer.cancel()
+        if recorder is not None:
+            recorder.batch_listeners.append(self.forward_batch)
         # print, not only the log: the launcher and users read this line
         print(f'[viewer] Foxglove WebSocket server on {self.address} (client publish '
               f'{"ON" if allow_publish else "off"}); in Foxglove: Open connection > '
@@ -243,10 +251,16 @@ class ViewerNode(Node):
         needed = {t for robot in self.robots.values() for t in robot.watched_inputs()}
         for topic, forwarded in self.topics.items():
             wanted = forwarded.channel.has_sinks() or topic in needed
-            if wanted and forwarded.subscription is None:
+            fed = wanted and self.recorded_volatile(topic)
+            if fed and not forwarded.fed:
+                self.get_logger().info(f'forwarding {topic} (from the recorder)')
+            forwarded.fed = fed
+            if wanted and not fed and forwarded.subscription is None:
                 self.subscribe(forwarded)
                 self.get_logger().info(f'forwarding {topic}')
-            elif not wanted and forwarded.subscription is not None:
+            elif (not wanted or fed) and forwarded.subscription is not None:
+                if fed:     # what it took itself until the recorder had the topic
+                    self.take_and_forward()
                 self.destroy_subscription(forwarded.subscription)
                 forwarded.subscription = None
         if any(f.subscription is not None for f in self.topics.values()):
@@ -254,6 +268,17 @@ class ViewerNode(Node):
                 self.batch_timer.reset()
         elif not self.batch_timer.is_canceled():
             self.batch_timer.cancel()
+
+    def recorded_volatile(self, topic: str) -> bool:
+        """The recorder of this process records ``topic`` and it is not latched.
+
+        Latched topics (the DFA description, the map) keep a subscription of the viewer's:
+        the middleware hands their last message to it when a client starts watching."""
+        if self.recorder is None:
+            return False
+        subscription = self.recorder.subscriptions_by_topic.get(topic)
+        return (subscription is not None
+                and subscription.qos_profile.durability == DurabilityPolicy.VOLATILE)
 
     def subscribe(self, forwarded: ForwardedTopic) -> None:
         publishers = self.get_publishers_info_by_topic(forwarded.name)
@@ -272,27 +297,41 @@ class ViewerNode(Node):
 
     # --- messages ----------------------------------------------------------------------------
     def take_and_forward(self) -> None:
-        """Forward what arrived since the last take; feed the derived channels of the robots
-        someone watches. Raw forwarding keeps each topic's order (with its receive time);
-        derived inputs are taken in order of reception across topics."""
-        watched = {topic: robot for robot in self.robots.values()
-                   for topic in robot.watched_inputs()}
-        inputs = []
+        """Forward what arrived on the viewer's own subscriptions since the last take."""
+        taken = []
         for forwarded in self.topics.values():
             if forwarded.subscription is None:
                 continue
-            taken = take_pending(forwarded.subscription)
-            if not taken:
-                continue
-            channel = forwarded.channel
-            sinks = channel.has_sinks()
+            for data, info in take_pending(forwarded.subscription):
+                taken.append((info.get('received_timestamp') or time.time_ns(), forwarded,
+                              data))
+        self.forward(taken)
+
+    def forward_batch(self, batch: list) -> None:
+        """The recorder's batch (``(log_time, topic, data, info)`` in order of reception):
+        forward the messages of the topics fed from it, which the viewer does not take."""
+        topics = self.topics
+        fed = [(log_time, topics[topic], data) for log_time, topic, data, _ in batch
+               if topic in topics and topics[topic].fed]
+        self.forward(fed)
+
+    def forward(self, messages: list) -> None:
+        """Forward ``[(log_time, ForwardedTopic, data), ...]`` to the clients; feed the derived
+        channels of the robots someone watches. Raw forwarding keeps each topic's order (with
+        its receive time); derived inputs are fed in order of reception across topics."""
+        watched = {topic: robot for robot in self.robots.values()
+                   for topic in robot.watched_inputs()}
+        inputs = []
+        sinks: dict[str, bool] = {}
+        for log_time, forwarded, data in messages:
+            watching = sinks.get(forwarded.name)
+            if watching is None:
+                watching = sinks[forwarded.name] = forwarded.channel.has_sinks()
+            if watching:
+                forwarded.channel.log(data, log_time=log_time)
             robot = watched.get(forwarded.name)
-            for data, info in taken:
-                log_time = info.get('received_timestamp') or time.time_ns()
-                if sinks:
-                    channel.log(data, log_time=log_time)
-                if robot is not None:
-                    inputs.append((log_time, robot, robot.inputs[forwarded.name], data))
+            if robot is not None:
+                inputs.append((log_time, robot, robot.inputs[forwarded.name], data))
         inputs.sort(key=lambda item: item[0])
         latest = {}
         for _, robot, name, data in inputs:
