@@ -15,6 +15,11 @@ shared machine.
     bash -c 'source scripts/setup_env.sh && sapi_setup && \
         nice -n 10 python bench/viewer_overhead.py'
 
+``--record`` runs the same three modes with recording on (``./run.sh`` as it is by default):
+``off`` is then the recorder alone, and ``--view`` starts ``recorder_viewer_node``, the viewer
+in the recorder's process forwarding the bytes the recorder takes; its CPU is the recorder's
+and the viewer's together, so the viewer's share is not printed, only the CPU of all nodes.
+
 Cost = 1 - mean(steps/s of a mode) / mean(steps/s off); targets: idle not measurable, one client
 <= 5 % (issue 19). On a shared machine the steps/s of equal runs spread widely (printed), so
 the script also prints the CPU all nodes spent for the same work against the runs without a
@@ -38,7 +43,8 @@ from graph_runs import ROOT, cpu_seconds, rotating_order, run_graph
 CLIENT = ROOT / 'tests' / 'foxglove_client' / 'client.js'
 MODES = ('off', 'idle', 'client')
 TARGET_CLIENT = 0.05
-NODES = ('sim_node', 'monitor_node', 'agent_node', 'viewer_node')
+NODES = ('sim_node', 'monitor_node', 'agent_node', 'viewer_node', 'recorder_node',
+         'recorder_viewer_node')
 
 
 def free_port() -> int:
@@ -57,7 +63,8 @@ def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dic
     port = free_port()
     argv = [str(ROOT / 'run.sh'), '--map', args.map, '--episodes', str(args.episodes),
             '--seed', str(args.seed), '--max-episode-steps', str(args.max_episode_steps),
-            '--run-dir', str(run_dir), '--no-record']
+            '--run-dir', str(run_dir), *(['--bag-dir', str(work / 'bags')] if args.record
+                                         else ['--no-record'])]
     if mode != 'off':
         argv += ['--view', str(port)]
     client_out = work / f'{label}.client.jsonl'
@@ -82,7 +89,8 @@ def run_once(work: Path, label: str, mode: str, args: argparse.Namespace) -> dic
     result = {'label': label, 'mode': mode, 'steps_per_s': summary['steps_per_s'],
               'env_steps': summary['env_steps'], 'updates': summary['updates'],
               'agent_wall_s': summary['wall_time_s'], 'cpu_s': cpu}
-    graph_cpu = sum(v for n, v in cpu.items() if n != 'viewer_node')
+    graph_cpu = sum(v for n, v in cpu.items() if n not in ('viewer_node',
+                                                              'recorder_viewer_node'))
     # The viewer's CPU as a share of the graph's: what it takes from training where the graph
     # is CPU-bound, and far less noisy on a shared machine than steps/s.
     result['viewer_cpu_share'] = round(cpu.get('viewer_node', 0.0) / max(graph_cpu, 1e-9), 4)
@@ -110,10 +118,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--map', default='map2_easy')
     parser.add_argument('--timeout', type=float, default=600.0)
     parser.add_argument('--work-dir', type=Path, default=None)
+    parser.add_argument('--record', action='store_true',
+                        help='record in every run (off = the recorder alone; --view then runs '
+                             'the viewer in the recorder\'s process)')
     args = parser.parse_args(argv)
     work = (args.work_dir or Path(tempfile.mkdtemp(prefix='viewer_overhead_'))).resolve()
     work.mkdir(parents=True, exist_ok=True)
-    print(f'viewer_overhead: {args.rounds} rounds of ./run.sh --no-record --map {args.map} '
+    print(f'viewer_overhead: {args.rounds} rounds of ./run.sh '
+          f'{"" if args.record else "--no-record "}--map {args.map} '
           f'--episodes {args.episodes} --seed {args.seed} [--view [+ client]]; in {work}',
           flush=True)
     runs = [run_once(work, f'{index}_{mode}', mode, args)
@@ -124,11 +136,12 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
     mean = {m: statistics.mean(r['steps_per_s'] for r in runs if r['mode'] == m) for m in MODES}
     cost = {m: round(1.0 - mean[m] / mean['off'], 4) for m in ('idle', 'client')}
-    print('\n| run | viewer | env steps | agent wall (s) | steps/s | CPU s: sim, monitor, '
-          'agent, viewer | viewer CPU / graph CPU | client messages | client CPU s |')
+    nodes = [n for n in NODES if any(n in r['cpu_s'] for r in runs)]
+    print(f'\n| run | viewer | env steps | agent wall (s) | steps/s | CPU s: {", ".join(nodes)} '
+          f'| viewer CPU / graph CPU | client messages | client CPU s |')
     print('|---|---|---|---|---|---|---|---|---|')
     for r in runs:
-        cpu_text = ', '.join(str(r['cpu_s'].get(n, '-')) for n in NODES)
+        cpu_text = ', '.join(str(r['cpu_s'].get(n, '-')) for n in nodes)
         print(f'| {r["label"]} | {r["mode"]} | {r["env_steps"]} | {r["agent_wall_s"]} | '
               f'{r["steps_per_s"]} | {cpu_text} | {r["viewer_cpu_share"]:.1%} | '
               f'{r.get("client", {}).get("messages", "")} | {r.get("client_cpu_s") or ""} |')

@@ -156,6 +156,47 @@ def test_run_sh_view_shows_training_live_with_derived_channels(tmp_path):
     assert_no_survivors(run_dir)
 
 
+def test_run_sh_view_while_recording_serves_from_the_recorders_process(tmp_path):
+    """The default ``./run.sh --view PORT`` records: the viewer is the recorder's process, the
+    client's odometry is the bag's, and the bag is complete after Ctrl-C."""
+    port = free_port()
+    proc, run_dir, bag_root = start_run(tmp_path, '--episodes', '200', '--max-episode-steps',
+                                        '60', '--view', str(port))
+    try:
+        wait_for(lambda: listening(port) or proc.poll() is not None, 150.0, 'the viewer')
+        client = subprocess.run(
+            [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
+             '/odom,/viewer/dfa,/viewer/trail,/viewer/success_rate', '2', '150'],
+            capture_output=True, text=True, timeout=180)
+        assert client.returncode == 0, client.stdout[-3000:] + client.stderr[-2000:]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        output = proc.communicate(timeout=60)[0]
+    assert f'Foxglove viewer on ws://127.0.0.1:{port}' in output
+    logs = run_dir / 'logs'
+    assert not (logs / 'viewer_node.log').exists()
+    log = (logs / 'recorder_viewer_node.log').read_text()
+    assert 'forwarding /odom (from the recorder)' in log and 'bag closed' in log, log[-3000:]
+    lines = [json.loads(line) for line in client.stdout.splitlines() if line.startswith('{')]
+    got = {}
+    for e in lines:
+        if e['event'] == 'message':
+            got.setdefault(e['topic'], []).append(e['decoded'])
+    assert got['/viewer/dfa'][-1]['formula'] == 'blue,green'
+    (bag,) = [p for p in bag_root.iterdir() if p.is_dir()]
+    recorded = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.pose.position
+                for _, m in BagReader(bag).decoded(['/odom'])}
+    for odom in got['/odom']:
+        stamp = odom['header']['stamp']
+        position = recorded[(stamp['sec'], stamp['nanosec'])]
+        assert (odom['pose']['pose']['position']['x'],
+                odom['pose']['pose']['position']['y']) == (position.x, position.y)
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    # every step's odometry is in the bag, each episode's first one (its reset) included
+    assert len(recorded) >= summary['env_steps']
+    assert_no_survivors(run_dir)
+
+
 def layout_topics() -> set[str]:
     """Every topic a panel of foxglove/sapientino_layout.json reads."""
     layout = json.loads(LAYOUT.read_text())
