@@ -43,6 +43,7 @@ from graph_runs import ROOT, cpu_seconds, rotating_order, run_graph
 CLIENT = ROOT / 'tests' / 'foxglove_client' / 'client.js'
 MODES = ('off', 'idle', 'client')
 TARGET_CLIENT = 0.05
+RECORD_SHARE = ' (the recorder process with the viewer less the recorder alone)'
 NODES = ('sim_node', 'monitor_node', 'agent_node', 'viewer_node', 'recorder_node',
          'recorder_viewer_node')
 
@@ -118,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--map', default='map2_easy')
     parser.add_argument('--timeout', type=float, default=600.0)
     parser.add_argument('--work-dir', type=Path, default=None)
+    parser.add_argument('--warmup', type=int, default=1,
+                        help='runs without a viewer first, not counted: the first run after '
+                             'a quiet spell is the slowest (default: 1)')
     parser.add_argument('--record', action='store_true',
                         help='record in every run (off = the recorder alone; --view then runs '
                              'the viewer in the recorder\'s process)')
@@ -128,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
           f'{"" if args.record else "--no-record "}--map {args.map} '
           f'--episodes {args.episodes} --seed {args.seed} [--view [+ client]]; in {work}',
           flush=True)
+    for index in range(args.warmup):
+        run_once(work, f'warmup{index}', 'off', args)
     runs = [run_once(work, f'{index}_{mode}', mode, args)
             for index, mode in rotating_order(MODES, args.rounds)]
     work_done = {(r['env_steps'], r['updates']) for r in runs}
@@ -152,6 +158,14 @@ def main(argv: list[str] | None = None) -> int:
     total = {m: statistics.mean(sum(r['cpu_s'].values()) for r in runs if r['mode'] == m)
              for m in MODES}
     extra_cpu = {m: round(total[m] / total['off'] - 1.0, 4) for m in ('idle', 'client')}
+    if args.record:
+        # the viewer's CPU: its process (the recorder's) against the recorder alone
+        recorder = statistics.mean(r['cpu_s'].get('recorder_node', 0.0) for r in runs
+                                   if r['mode'] == 'off')
+        graph = statistics.mean(sum(r['cpu_s'].values()) for r in runs if r['mode'] == 'off')
+        share = {m: statistics.mean(r['cpu_s'].get('recorder_viewer_node', 0.0) - recorder
+                                    for r in runs if r['mode'] == m) / graph
+                 for m in ('idle', 'client')}
     off = [r['steps_per_s'] for r in runs if r['mode'] == 'off']
     spread = (max(off) - min(off)) / statistics.mean(off)
     print(f'\nmean steps/s: off {mean["off"]:.1f} (runs {min(off)}..{max(off)}: spread '
@@ -161,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
           f'{", within the spread" if abs(cost["client"]) < spread else ""})'
           f'\nviewer CPU / graph CPU: idle {share["idle"]:.1%} (its start-up included), one '
           f'client {share["client"]:.1%}'
+          f'{RECORD_SHARE if args.record else ""}'
           f'\nCPU of all nodes for the same work, against no viewer: idle '
           f'{extra_cpu["idle"]:+.1%}, one client {extra_cpu["client"]:+.1%}')
     (work / 'viewer_overhead.json').write_text(json.dumps(

@@ -11,6 +11,7 @@ import json
 import signal
 
 import numpy as np
+import pytest
 import torch
 
 from sapientino_contract.dfa_step import DfaStep
@@ -346,6 +347,35 @@ def test_eval_agent_publishes_the_q_values_of_each_state_it_acts_in(ros_graph, t
                 break
         else:
             raise AssertionError(f'no odometry in order has the values {q.values}')
+
+
+@pytest.mark.parametrize('break_loops', [False, True])
+def test_the_loop_breaker_takes_a_looping_greedy_robot_out_of_its_loop(ros_graph, tmp_path,
+                                                                       break_loops):
+    """The user's eval path (``agent_node mode:=eval`` in lockstep with ``sim_node``): a
+    checkpoint whose greedy action is LEFT in every state turns the robot on the spot until the
+    time limit; with the loop breaker (``break_loops``, on by default) the agent takes another
+    action where a state comes back, and the robot leaves its cell."""
+    from sapientino_contract.dynamics import Action
+    from test_realtime_eval import scripted_checkpoint
+
+    checkpoint = scripted_checkpoint(tmp_path / 'left.pt', {0: Action.LEFT, 1: Action.LEFT},
+                                     break_loops=break_loops, lookahead=0)
+    g = ros_graph
+    _, odoms = _graph_with_recorders(g, {'map': 'map2_easy'})
+    agent = _start_agent(g, tmp_path, mode='eval', checkpoint=str(checkpoint), episodes=1,
+                         max_episode_steps=40, record_transitions=False)
+    assert _wait_exit(g, agent) == 0, agent.log_path.read_text(errors='replace')
+    g.spin_until(lambda: len(odoms) >= 40, what='the odometry of 40 steps',
+                 require_alive=False)
+    cells = {(round(m.pose.pose.position.x), round(m.pose.pose.position.y)) for m in odoms}
+    headings = {round(m.pose.pose.orientation.z, 6) for m in odoms}
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    if break_loops:
+        assert len(cells) > 1, cells
+    else:
+        assert len(cells) == 1 and len(headings) > 2, (cells, headings)
+        assert summary['greedy_success_rate'] == 0.0 and summary['mean_greedy_steps'] == 40
 
 
 def test_realtime_agent_publishes_the_q_values_it_drives_by(ros_graph, tmp_path):

@@ -120,3 +120,35 @@ def test_a_bad_weight_is_refused(task):
     with pytest.raises(ValueError, match='weight'):
         MapPrior(MapModel.from_grid(MAP), task.next_state, task.reward, task.terminal,
                  EXTENT, GAMMA, 0.0)
+
+
+def test_train_headless_on_a_users_map_with_the_prior(tmp_path):
+    """``train_headless --map FILE --task ... --map-prior 1`` (the README's user path, on a map
+    that is not a seed map): the checkpoint keeps the option, the loaded learner adds the prior
+    of that map's model, which rises towards the blue cell exploration found."""
+    import subprocess
+    import sys
+
+    from crm_agent.checkpoint import load_checkpoint
+
+    map_file = tmp_path / 'corridor.txt'
+    map_file.write_text('|      |\n| ###  |\n|     b|\n')
+    done = subprocess.run(
+        [sys.executable, '-m', 'sapientino_train.headless_trainer', '--map', str(map_file),
+         '--task', 'blue', '--map-prior', '1.0', '--episodes', '12', '--robots', '4',
+         '--max-episode-steps', '60', '--random-start', '--eval-starts', '4', '--hidden', '8',
+         '--learning-starts', '20', '--no-tensorboard', '--seed', '1',
+         '--run-dir', str(tmp_path / 'run')], capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr
+    loaded = load_checkpoint(tmp_path / 'run' / 'checkpoints' / 'last.pt')
+    learner, task = loaded.learner, Task.from_description(loaded.dfa_description)
+    assert learner.config.map_prior == 1.0 and learner.prior is not None
+    assert loaded.map_model.symbols[2, 5] == task.symbol_index('blue')
+    # at rest in the top-left corner, next to blue, and between them (map coordinates)
+    obs = map_state_features(np.array([0.0, 4.0, 2.0]), np.array([0.0, 2.0, 2.0]),
+                             np.zeros(3), np.zeros(3), loaded.extent)
+    prior = learner.prior.values(obs, np.full(3, task.initial))
+    assert prior[1] > prior[2] > prior[0] > 0, prior
+    raw = learner.fast.q_values(obs, np.full(3, task.initial))
+    np.testing.assert_allclose(learner.q_values(obs, np.full(3, task.initial)) - raw,
+                               np.repeat(prior[:, None], 5, 1), atol=1e-6)

@@ -63,11 +63,13 @@ AGENT_PACKAGES = closure('crm_agent')
 
 
 def scripted_checkpoint(path, actions_by_state: dict[int, Action],
-                        dynamics: Dynamics = DEFAULT_DYNAMICS):
+                        dynamics: Dynamics = DEFAULT_DYNAMICS, **config):
     """A checkpoint for 'blue,green' on map2_easy whose greedy action depends on u only (so
-    without the loop breaker, which would change it where a state repeats)."""
+    without the loop breaker, which would change it where a state repeats, unless ``config``
+    says ``break_loops=True``); ``config``: more DQNConfig fields."""
     task = Task.from_task_string('blue,green')
-    learner = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=2, break_loops=False), seed=0)
+    learner = Learner(OBS_DIM, task.n_states,
+                      DQNConfig(**{'hidden': 2, 'break_loops': False, **config}), seed=0)
     # Greedy actions come from the policy network (the online weights' average): script both.
     with torch.no_grad():
         for net in (learner.q_net, learner.policy_net):
