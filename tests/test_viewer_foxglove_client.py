@@ -38,8 +38,9 @@ def events(log_path):
     return [json.loads(line) for line in lines if line.startswith('{')]
 
 
-def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
-    g = ros_graph
+def lockstep_graph(g):
+    """sim_node and monitor_node in lockstep on map2_easy ('blue,green'); this test's odom and
+    dfa/state collectors and its cmd_vel publisher, once dfa/state is latched."""
     g.start_node('sim', 'sapientino_sim', 'sim_node',
                  ros_args(params={'map': 'map2_easy', 'mode': 'lockstep'}))
     g.start_node('monitor', 'automaton_monitor', 'monitor_node',
@@ -47,9 +48,15 @@ def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
     odom = g.collect(Odometry, 'odom', STEP_QOS)
     states = g.collect(Int32, 'dfa/state', LATCHED_QOS)
     cmd = g.node.create_publisher(Twist, 'cmd_vel', STEP_QOS)
-    reset = g.node.create_client(Trigger, 'dfa/reset')
     g.spin_until(lambda: g.node.count_publishers('dfa/state') >= 1 and states,
                  timeout=60.0, what='dfa/state latched')
+    return odom, states, cmd
+
+
+def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
+    g = ros_graph
+    odom, states, cmd = lockstep_graph(g)
+    reset = g.node.create_client(Trigger, 'dfa/reset')
     viewer, address = start_viewer(g)
     assert address.startswith('ws://127.0.0.1:')
     client = g.group.start('client', [*node_client(), 'subscribe', address, ','.join(TOPICS),
@@ -113,28 +120,36 @@ def listening(port: int) -> bool:
         return s.connect_ex(('127.0.0.1', port)) == 0
 
 
-def test_run_sh_view_shows_training_live_with_derived_channels(tmp_path):
-    """The user's path: ``./run.sh --view PORT``; Foxglove's client watches the run."""
+def watch_run_sh(tmp_path, run_args: list[str], topics: str):
+    """``./run.sh RUN_ARGS --view PORT`` watched by Foxglove's client (two messages of each of
+    ``topics``), then Ctrl-C: ({topic: decoded messages}, run dir, bag root)."""
     port = free_port()
-    proc, run_dir, _ = start_run(tmp_path, '--episodes', '40', '--max-episode-steps', '60',
-                                 '--no-record', '--view', str(port))
+    proc, run_dir, bag_root = start_run(tmp_path, *run_args, '--view', str(port))
     try:
         wait_for(lambda: listening(port) or proc.poll() is not None, 150.0, 'the viewer')
         client = subprocess.run(
-            [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
-             '/odom,/viewer/success_rate,/viewer/dfa,/viewer/trail,/viewer/action,'
-             '/viewer/q_values,/agent/q_values', '2', '150'],
+            [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}', topics, '2', '150'],
             capture_output=True, text=True, timeout=180)
         assert client.returncode == 0, client.stdout[-3000:] + client.stderr[-2000:]
     finally:
         proc.send_signal(signal.SIGINT)
         output = proc.communicate(timeout=60)[0]
     assert f'Foxglove viewer on ws://127.0.0.1:{port}' in output
-    lines = [json.loads(line) for line in client.stdout.splitlines() if line.startswith('{')]
     got = {}
-    for e in lines:
-        if e['event'] == 'message':
-            got.setdefault(e['topic'], []).append(e['decoded'])
+    for line in client.stdout.splitlines():
+        if line.startswith('{'):
+            e = json.loads(line)
+            if e['event'] == 'message':
+                got.setdefault(e['topic'], []).append(e['decoded'])
+    return got, run_dir, bag_root
+
+
+def test_run_sh_view_shows_training_live_with_derived_channels(tmp_path):
+    """The user's path: ``./run.sh --view PORT``; Foxglove's client watches the run."""
+    got, run_dir, _ = watch_run_sh(
+        tmp_path, ['--episodes', '40', '--max-episode-steps', '60', '--no-record'],
+        '/odom,/viewer/success_rate,/viewer/dfa,/viewer/trail,/viewer/action,'
+        '/viewer/q_values,/agent/q_values')
     rates = got['/viewer/success_rate']
     assert all(0.0 <= r['success_rate'] <= 1.0 and r['episode'] >= 0 for r in rates)
     dfa = got['/viewer/dfa'][-1]
@@ -159,29 +174,13 @@ def test_run_sh_view_shows_training_live_with_derived_channels(tmp_path):
 def test_run_sh_view_while_recording_serves_from_the_recorders_process(tmp_path):
     """The default ``./run.sh --view PORT`` records: the viewer is the recorder's process, the
     client's odometry is the bag's, and the bag is complete after Ctrl-C."""
-    port = free_port()
-    proc, run_dir, bag_root = start_run(tmp_path, '--episodes', '200', '--max-episode-steps',
-                                        '60', '--view', str(port))
-    try:
-        wait_for(lambda: listening(port) or proc.poll() is not None, 150.0, 'the viewer')
-        client = subprocess.run(
-            [*node_client(), 'subscribe', f'ws://127.0.0.1:{port}',
-             '/odom,/viewer/dfa,/viewer/trail,/viewer/success_rate', '2', '150'],
-            capture_output=True, text=True, timeout=180)
-        assert client.returncode == 0, client.stdout[-3000:] + client.stderr[-2000:]
-    finally:
-        proc.send_signal(signal.SIGINT)
-        output = proc.communicate(timeout=60)[0]
-    assert f'Foxglove viewer on ws://127.0.0.1:{port}' in output
+    got, run_dir, bag_root = watch_run_sh(
+        tmp_path, ['--episodes', '200', '--max-episode-steps', '60'],
+        '/odom,/viewer/dfa,/viewer/trail,/viewer/success_rate')
     logs = run_dir / 'logs'
     assert not (logs / 'viewer_node.log').exists()
     log = (logs / 'recorder_viewer_node.log').read_text()
     assert 'forwarding /odom (from the recorder)' in log and 'bag closed' in log, log[-3000:]
-    lines = [json.loads(line) for line in client.stdout.splitlines() if line.startswith('{')]
-    got = {}
-    for e in lines:
-        if e['event'] == 'message':
-            got.setdefault(e['topic'], []).append(e['decoded'])
     assert got['/viewer/dfa'][-1]['formula'] == 'blue,green'
     (bag,) = [p for p in bag_root.iterdir() if p.is_dir()]
     recorded = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.pose.position
@@ -254,15 +253,7 @@ def test_recorder_viewer_node_forwards_the_recorders_bytes_without_a_reader_of_i
     ``dfa/state`` keeps a reader of the viewer's, so a client connecting later still gets its
     value; the bag holds every message."""
     g = ros_graph
-    g.start_node('sim', 'sapientino_sim', 'sim_node',
-                 ros_args(params={'map': 'map2_easy', 'mode': 'lockstep'}))
-    g.start_node('monitor', 'automaton_monitor', 'monitor_node',
-                 ros_args(params={'task': 'blue,green', 'mode': 'lockstep'}))
-    odom = g.collect(Odometry, 'odom', STEP_QOS)
-    states = g.collect(Int32, 'dfa/state', LATCHED_QOS)
-    cmd = g.node.create_publisher(Twist, 'cmd_vel', STEP_QOS)
-    g.spin_until(lambda: g.node.count_publishers('dfa/state') >= 1 and states,
-                 timeout=60.0, what='dfa/state latched')
+    odom, states, cmd = lockstep_graph(g)
     bag_dir = tmp_path / 'bag'
     viewer, address = start_viewer(g, name='recorder_viewer', executable='recorder_viewer_node',
                                    output=str(bag_dir))
