@@ -95,6 +95,23 @@ def test_trail_restarts_with_each_episode_and_dfa_state_follows_the_steps():
     assert view.take_changes() == set()
 
 
+def test_a_new_episodes_trail_does_not_keep_where_the_last_one_ended():
+    """The reset's step 0 before its odometry: the trail starts empty, not at the previous
+    episode's last point; after it (the lockstep order), at the reset's odometry."""
+    view = RobotView('')
+    for i, position in enumerate([(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)]):
+        view.on_odometry(*position, 0.1)
+        view.on_step(record(0, i + 1, u_next=0))
+    view.on_step(record(1, 0, u_next=0))        # the new episode's step first
+    assert list(view.trail) == []
+    view.on_odometry(5.0, 5.0, 0.0)
+    assert list(view.trail) == [(5.0, 5.0)]
+    view.on_step(record(1, 1, u_next=0))
+    view.on_odometry(7.0, 7.0, 0.0)             # the next reset's odometry, then its step
+    view.on_step(record(2, 0, u_next=0))
+    assert list(view.trail) == [(7.0, 7.0)]
+
+
 def decoded(scene):
     """A SceneUpdate as a Foxglove client reads it: protobuf against the advertised schema."""
     schema = scene.get_schema()

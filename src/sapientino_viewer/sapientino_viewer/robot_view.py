@@ -5,7 +5,8 @@ comes out is plain data (lists of points, dicts) that :mod:`sapientino_viewer.sc
 node turn into Foxglove messages.
 
 - **trail**: the positions (REP-103, metres) of the current episode, from ``odom``; a new episode
-  (``dfa/step`` with step 0) starts a new trail.
+  (``dfa/step`` with step 0) starts a new trail, from the reset's odometry when it came before
+  the step (each step's odometry precedes its ``dfa/step`` in lockstep), else empty.
 - **DFA state**: the latest ``dfa/step`` ``u_next`` (or ``dfa/state``), with the graph of
   ``dfa/description``.
 - **action**: the discrete action a ``cmd_vel`` Twist stands for, decoded against the last
@@ -101,10 +102,12 @@ class RobotView:
         self.q_values: dict | None = None
         self.outcomes = EpisodeOutcomes(window=window)
         self.changed: set[str] = set()     # which derived channels have news
+        self.odometry_since_step = False   # an odometry came after the last dfa/step
 
     def on_odometry(self, x: float, y: float, v: float) -> None:
         self.trail.append((x, y))
         self.v_last = v
+        self.odometry_since_step = True
         self.changed.add('trail')
 
     def on_description(self, description: dict) -> None:
@@ -119,12 +122,15 @@ class RobotView:
 
     def on_step(self, record: DfaStep) -> None:
         if record.step == 0:
-            # The monitor's step 0 follows the reset, whose odometry #0 may already be here.
-            last = self.trail[-1] if self.trail else None
+            # The monitor's step 0 follows the reset, whose odometry #0 may already be here:
+            # it is if an odometry came after the previous step (else the last point is where
+            # the previous episode ended, and the reset's odometry is still on its way).
+            last = self.trail[-1] if self.trail and self.odometry_since_step else None
             self.trail.clear()
             if last is not None:
                 self.trail.append(last)
             self.changed.add('trail')
+        self.odometry_since_step = False
         self.step = record.step
         self.outcomes.on_step(record)
         self.on_dfa_state(record.next_dfa_state)
