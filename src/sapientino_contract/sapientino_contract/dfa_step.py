@@ -15,6 +15,7 @@ subscription hands over: :func:`dfa_step_from_cdr`). Nothing else reads the arra
 
 from __future__ import annotations
 
+import math
 from typing import Iterable, NamedTuple, Sequence
 
 import numpy as np
@@ -80,15 +81,18 @@ def decode_dfa_step(data: Sequence[float], n_states: int | None = None,
     if values.shape[0] != expected:
         raise ValueError(f'dfa/step has {values.shape[0]} numbers with data_offset '
                          f'{data_offset}; expected {expected} for {n_states} DFA states')
-    if not np.all(np.isfinite(values)):
+    # Checked on a Python list: numpy's reductions cost more than the work on a few dozen
+    # numbers (the agent and the viewer decode every step of every robot).
+    numbers = values.tolist()
+    if not math.isfinite(sum(numbers)) and not all(map(math.isfinite, numbers)):
         raise ValueError('dfa/step contains non-finite numbers')
-    table = values[data_offset:].reshape(n_states, ROW_WIDTH)
-    states = np.concatenate([values[2:4], table[:, 0]])
-    if np.any(states < 0) or np.any(states >= n_states) or np.any(states != np.round(states)):
-        raise ValueError(f'dfa/step names a DFA state outside 0..{n_states - 1}')
-    return DfaStep(episode=int(values[0]), step=int(values[1]), dfa_state=int(values[2]),
-                   next_dfa_state=int(values[3]), reward=float(values[4]),
-                   terminal=bool(values[5] > 0.5), success=bool(values[6] > 0.5), table=table)
+    for state in numbers[2:4] + numbers[data_offset::ROW_WIDTH]:
+        if not 0 <= state < n_states or state != int(state):
+            raise ValueError(f'dfa/step names a DFA state outside 0..{n_states - 1}')
+    return DfaStep(episode=int(numbers[0]), step=int(numbers[1]), dfa_state=int(numbers[2]),
+                   next_dfa_state=int(numbers[3]), reward=numbers[4],
+                   terminal=numbers[5] > 0.5, success=numbers[6] > 0.5,
+                   table=values[data_offset:].reshape(n_states, ROW_WIDTH))
 
 
 def dfa_step_from_cdr(data: bytes, n_states: int | None = None) -> DfaStep:
