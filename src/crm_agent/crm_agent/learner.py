@@ -30,6 +30,7 @@ from crm_agent.dqn_numpy import NumpyDQN
 from crm_agent.network import GatedExpertQNetwork, flatten_parameters, numpy_forward
 from crm_agent.replay_buffer import ReplayBuffer, Transitions
 from crm_agent.return_bounds import ReturnBounds
+from crm_agent.torch_start import skip_dynamo_import
 
 
 class Learner:
@@ -54,6 +55,7 @@ class Learner:
         else:
             self.policy_net = self.q_net
         # fused: one kernel for all parameters (several times faster on CPU for small nets).
+        skip_dynamo_import()    # 2.5 s of start-up otherwise (crm_agent.torch_start)
         self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=config.learning_rate,
                                           fused=True)
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, self.device)
