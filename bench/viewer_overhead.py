@@ -162,9 +162,8 @@ def main(argv: list[str] | None = None) -> int:
         # the viewer's CPU: its process (the recorder's) against the recorder alone
         recorder = statistics.mean(r['cpu_s'].get('recorder_node', 0.0) for r in runs
                                    if r['mode'] == 'off')
-        graph = statistics.mean(sum(r['cpu_s'].values()) for r in runs if r['mode'] == 'off')
         share = {m: statistics.mean(r['cpu_s'].get('recorder_viewer_node', 0.0) - recorder
-                                    for r in runs if r['mode'] == m) / graph
+                                    for r in runs if r['mode'] == m) / total['off']
                  for m in ('idle', 'client')}
     off = [r['steps_per_s'] for r in runs if r['mode'] == 'off']
     spread = (max(off) - min(off)) / statistics.mean(off)

@@ -14,6 +14,7 @@ call would. A torch without the wrapper, or one where it looks otherwise, is lef
 
 from __future__ import annotations
 
+import sys
 import types
 
 import torch
@@ -22,10 +23,10 @@ import torch.optim
 _done = False
 
 
-def _disabled_target(function) -> types.FunctionType | None:
-    """The function a ``_disable_dynamo`` wrapper stands for, if ``function`` is one."""
-    inner = _inner_code()
-    if not isinstance(function, types.FunctionType) or inner is None:
+def _disabled_target(function, inner) -> types.FunctionType | None:
+    """The function a ``_disable_dynamo`` wrapper (code object ``inner``) stands for, if
+    ``function`` is one."""
+    if not isinstance(function, types.FunctionType):
         return None
     if function.__code__ is inner and function.__closure__:
         cells = dict(zip(function.__code__.co_freevars, function.__closure__))
@@ -36,6 +37,7 @@ def _disabled_target(function) -> types.FunctionType | None:
 
 
 def _inner_code():
+    """The code object every ``_disable_dynamo`` wrapper runs; None where torch has none."""
     marker = getattr(getattr(torch, '_compile', None), '_disable_dynamo', None)
     if marker is None:
         return None
@@ -60,18 +62,18 @@ def _wrappers(function) -> list:
 def skip_dynamo_import() -> int:
     """Mark the ``torch.optim`` wrappers (once per process); returns how many were marked."""
     global _done
-    if _done or 'torch._dynamo' in __import__('sys').modules:
-        _done = True
-        return 0
+    inner = None if _done or 'torch._dynamo' in sys.modules else _inner_code()
     _done = True
+    if inner is None:
+        return 0
     marked = 0
-    for module in [m for name, m in vars(torch.optim).items()
+    for module in [m for m in vars(torch.optim).values()
                    if isinstance(m, types.ModuleType)] + [torch.optim]:
         for value in list(vars(module).values()):
             members = list(vars(value).values()) if isinstance(value, type) else [value]
             for member in members:
                 for function in _wrappers(member):
-                    target = _disabled_target(function)
+                    target = _disabled_target(function, inner)
                     if target is not None and not hasattr(target, '__dynamo_disable'):
                         target.__dynamo_disable = target
                         marked += 1

@@ -213,27 +213,25 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
             'task': task, 'mode': 'lockstep'})
         group.start_node(f'monitor_node{suffix}', 'automaton_monitor', 'monitor_node',
                          ['--ros-args', '--params-file', str(mon_params), *ns_args])
-    viewer = None
-    if args.view is not None:
-        viewer_params = write_params(layout.params_dir / 'viewer.yaml', {'port': args.view})
-        # Recording too: the viewer lives in the recorder's process and forwards the bytes the
-        # recorder takes (no second reader of every topic for the publishers to serve).
-        viewer = 'recorder_viewer_node' if layout.bag_dir is not None else 'viewer_node'
+    params = []
     if layout.bag_dir is not None:
         # append: a respawned recorder (or a resumed run) continues the bag in a new split.
-        rec_params = write_params(layout.params_dir / 'recorder.yaml',
-                                  {'output': str(layout.bag_dir), 'append': True})
-        package, name = (('sapientino_viewer', viewer) if viewer
-                         else ('sapientino_bag', 'recorder_node'))
-        group.start_node(name, package, name, ['--ros-args', '--params-file', str(rec_params),
-                                               *(['--params-file', str(viewer_params)]
-                                                 if viewer else [])])
-    elif viewer:
-        group.start_node(viewer, 'sapientino_viewer', viewer,
-                         ['--ros-args', '--params-file', str(viewer_params)])
-    if viewer:
+        params.append(write_params(layout.params_dir / 'recorder.yaml',
+                                   {'output': str(layout.bag_dir), 'append': True}))
+    if args.view is not None:
+        params.append(write_params(layout.params_dir / 'viewer.yaml', {'port': args.view}))
+    # Recording and viewing: one process, the viewer forwarding the bytes the recorder takes
+    # (no second reader of every topic for the publishers to serve).
+    package, name = {(True, False): ('sapientino_bag', 'recorder_node'),
+                     (False, True): ('sapientino_viewer', 'viewer_node'),
+                     (True, True): ('sapientino_viewer', 'recorder_viewer_node')}.get(
+        (layout.bag_dir is not None, args.view is not None), (None, None))
+    if name is not None:
+        group.start_node(name, package, name,
+                         ['--ros-args', *(a for p in params for a in ('--params-file', str(p)))])
+    if args.view is not None:
         print(f'run.sh: Foxglove viewer on ws://127.0.0.1:{args.view} (layout: '
-              f'foxglove/sapientino_layout.json; log {layout.log_dir / f"{viewer}.log"})',
+              f'foxglove/sapientino_layout.json; log {layout.log_dir / f"{name}.log"})',
               flush=True)
     agent = {
         'mode': 'train', 'episodes': args.episodes, 'max_episode_steps': args.max_episode_steps,
