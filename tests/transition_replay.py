@@ -52,15 +52,15 @@ def check_episode(task, steps: list[dict], events: list[str], features: list[np.
     assert len(events) == len(features) == len(steps) + 1
     u = (task.step(task.initial, events[0] or None).u_next if first_step == 1
          else int(steps[0]['dfa_state']))
-    for k, row in enumerate(steps, start=first_step):
-        expected = task.step(u, events[k] or None)
-        assert int(row['step']) == k
+    for j, row in enumerate(steps, start=1):  # row j: events and features #j-1 -> #j
+        expected = task.step(u, events[j] or None)
+        assert int(row['step']) == first_step + j - 1
         assert int(row['dfa_state']) == u
         assert int(row['next_dfa_state']) == expected.u_next
         assert float(row['reward']) == pytest.approx(expected.reward, abs=1e-12)
         assert (row['terminal'] == 'True') == expected.terminal
-        np.testing.assert_allclose(floats(row['obs']), features[k - 1], atol=1e-6)
-        np.testing.assert_allclose(floats(row['next_obs']), features[k], atol=1e-6)
+        np.testing.assert_allclose(floats(row['obs']), features[j - 1], atol=1e-6)
+        np.testing.assert_allclose(floats(row['next_obs']), features[j], atol=1e-6)
         assert int(row['stored']) == decision
         u = expected.u_next
     if not may_be_cut and max_episode_steps is not None:
