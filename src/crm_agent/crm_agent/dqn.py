@@ -46,8 +46,11 @@ class DQNConfig:
     """environment steps (all robots together) of the linear learning-rate decay (0 = none)"""
     batch_size: int = 128
     """experiences per gradient step"""
-    buffer_size: int = 200_000
-    """replay buffer capacity in experiences (CRM stores one per decision state per step)"""
+    buffer_size: int = 1_000_000
+    """replay buffer capacity in experiences (CRM stores one per decision state per step; 80
+    bytes each, resident as they are written). 200,000 wrapped within the budget on the large
+    generated maps, and a policy that had solved the map then forgot the starts its own
+    successful episodes no longer visited (BENCHMARKS.md, "replay buffer")"""
     learning_starts: int = 500
     """environment steps (all robots together) before the first gradient step"""
     train_every: int = 1
