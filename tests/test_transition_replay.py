@@ -4,10 +4,14 @@ rejects rows that are not the robot's steps."""
 
 from __future__ import annotations
 
+import csv
+import io
+
 import numpy as np
 import pytest
 
 from automaton_monitor.task import Task
+from crm_agent.lockstep import TRANSITION_FIELDS
 from transition_replay import check_against_stream
 
 MAX_STEPS = 40
@@ -21,19 +25,26 @@ def stream(n: int, seed: int = 0) -> list[tuple[np.ndarray, str]]:
 
 
 def rows_of(task: Task, steps, start: int, length: int, decision: int) -> list[dict]:
-    """What ``transitions.csv`` holds for an episode whose odometry #0 is ``steps[start]``."""
+    """What ``transitions.csv`` holds for an episode whose odometry #0 is ``steps[start]``:
+    the agent's columns and number format (crm_agent.lockstep), read back as a test reads
+    the file."""
     rows, u = [], task.step(task.initial, steps[start][1] or None).u_next
     for k in range(1, length + 1):
         result = task.step(u, steps[start + k][1] or None)
-        rows.append({'robot': '', 'monitor_episode': '1', 'step': str(k), 'dfa_state': str(u),
-                     'next_dfa_state': str(result.u_next), 'reward': repr(result.reward),
-                     'terminal': str(result.terminal), 'stored': str(decision),
-                     'obs': ' '.join(map(str, steps[start + k - 1][0])),
-                     'next_obs': ' '.join(map(str, steps[start + k][0]))})
+        rows.append({'robot': '', 'monitor_episode': 1, 'step': k, 'dfa_state': u, 'action': 1,
+                     'reward': result.reward, 'next_dfa_state': result.u_next,
+                     'terminal': result.terminal, 'success': result.success,
+                     'obs': ' '.join(f'{v:.9g}' for v in steps[start + k - 1][0]),
+                     'next_obs': ' '.join(f'{v:.9g}' for v in steps[start + k][0]),
+                     'stored': decision})
         u = result.u_next
         if result.terminal:
             break
-    return rows
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=TRANSITION_FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    return list(csv.DictReader(io.StringIO(text.getvalue())))
 
 
 @pytest.fixture
