@@ -7,7 +7,8 @@ not a test).
 
 For each checkpoint (a headless run of ``bench.py``: the map is read from the run's name,
 ``<map>_<config>_s<seed>``, in ``--suite-dir`` or else among the seed maps), each shield
-horizon (0 = off) and each ``--break-loops`` setting it attaches the shield to the stored
+horizon (0 = off), each ``--break-loops`` setting and each lookahead horizon and margin
+(``--lookaheads``, ``--margins``; default the stored ones) it attaches the shield to the stored
 learner (its map model as trained) and runs the evaluation protocol
 (sapientino_train.evaluation: the fixed start and 100 random ones); one JSON line each:
 success, failure-state entries, mean length. Separates what the shield and the loop breaker
@@ -46,14 +47,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--horizons', type=int, nargs='+', default=[0, 3])
     parser.add_argument('--break-loops', nargs='+', choices=['on', 'off'], default=['on'],
                         help='greedy acting with the loop breaker, without, or both')
+    parser.add_argument('--lookaheads', type=int, nargs='+', default=None,
+                        help='lookahead horizons to act with (default: the stored one)')
+    parser.add_argument('--margins', type=float, nargs='+', default=None,
+                        help='lookahead margins to act with (default: the stored one)')
     parser.add_argument('--suite-dir', default=str(ROOT / 'bench' / 'generated_suite'))
     args = parser.parse_args(argv)
     for path in map(Path, args.checkpoints):
         grid = load_map(map_of(path, Path(args.suite_dir)))
-        for horizon, breaker in itertools.product(args.horizons, args.break_loops):
+        stored = load_checkpoint(path).learner.config
+        lookaheads = args.lookaheads or [stored.lookahead]
+        margins = args.margins or [stored.lookahead_margin]
+        for horizon, breaker, ahead, margin in itertools.product(
+                args.horizons, args.break_loops, lookaheads, margins):
             loaded = load_checkpoint(path)
             learner = loaded.learner
             trained_with = learner.config.shield
+            learner.config.lookahead = ahead
+            learner.config.lookahead_margin = margin
             task = Task.from_description(loaded.dfa_description)
             learner.config.shield = horizon
             learner.config.break_loops = breaker == 'on'
@@ -63,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
                               Dynamics(v_max=loaded.extent.v_max))
             print(json.dumps({'checkpoint': str(path), 'trained_with_shield': trained_with,
                               'shield': horizon, 'break_loops': breaker,
+                              'lookahead': ahead, 'margin': margin,
                               'success': round(result.success_rate, 3),
                               'failures': result.failures,
                               'mean_length': round(result.mean_length, 1),
