@@ -55,16 +55,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     for path in map(Path, args.checkpoints):
         grid = load_map(map_of(path, Path(args.suite_dir)))
-        stored = load_checkpoint(path).learner.config
-        lookaheads = args.lookaheads or [stored.lookahead]
-        margins = args.margins or [stored.lookahead_margin]
         for horizon, breaker, ahead, margin in itertools.product(
-                args.horizons, args.break_loops, lookaheads, margins):
+                args.horizons, args.break_loops, args.lookaheads or [None],
+                args.margins or [None]):
             loaded = load_checkpoint(path)
             learner = loaded.learner
             trained_with = learner.config.shield
-            learner.config.lookahead = ahead
-            learner.config.lookahead_margin = margin
+            if ahead is not None:
+                learner.config.lookahead = ahead
+            if margin is not None:
+                learner.config.lookahead_margin = margin
             task = Task.from_description(loaded.dfa_description)
             learner.config.shield = horizon
             learner.config.break_loops = breaker == 'on'
@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
                               Dynamics(v_max=loaded.extent.v_max))
             print(json.dumps({'checkpoint': str(path), 'trained_with_shield': trained_with,
                               'shield': horizon, 'break_loops': breaker,
-                              'lookahead': ahead, 'margin': margin,
+                              'lookahead': learner.config.lookahead,
+                              'margin': learner.config.lookahead_margin,
                               'success': round(result.success_rate, 3),
                               'failures': result.failures,
                               'mean_length': round(result.mean_length, 1),
