@@ -28,6 +28,7 @@ from crm_agent.dqn import (DQNConfig, UpdateInfo, epsilon_at, learning_rate_at, 
                            update_target)
 from crm_agent.dqn_numpy import NumpyDQN
 from crm_agent.network import GatedExpertQNetwork, flatten_parameters, numpy_forward
+from crm_agent.prior_cache import PriorCache
 from crm_agent.replay_buffer import ReplayBuffer, Transitions
 from crm_agent.return_bounds import ReturnBounds
 from crm_agent.torch_start import skip_dynamo_import
@@ -84,6 +85,7 @@ class Learner:
         #: crm_agent.map_prior.MapPrior added to every Q-value (``config.map_prior`` > 0;
         #: attached with the lookahead), or None
         self.prior = None
+        self._prior_cache: PriorCache | None = None
         self._bounds_t: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def set_return_bounds(self, bounds: ReturnBounds | None) -> None:
@@ -229,13 +231,15 @@ class Learner:
         """``n_updates`` gradient steps now (target updates on their schedule); also offline."""
         infos = []
         fast = self.fast
+        buffer, batch_size = self.buffer, self.config.batch_size
         for _ in range(n_updates):
+            index = buffer.sample_index(batch_size, self.rng)
             if fast is not None:
-                batch = self.buffer.sample_arrays(self.config.batch_size, self.rng)
-                info = fast.update(batch, self._batch_prior(batch))
+                batch = buffer.take(index)
+                info = fast.update(batch, self._batch_prior(index, batch))
             else:
-                batch = self.buffer.sample(self.config.batch_size, self.rng)
-                prior = self._batch_prior(batch)
+                batch = buffer.batch(index)
+                prior = self._batch_prior(index)
                 if prior is not None:
                     prior = tuple(torch.from_numpy(p).to(self.device) for p in prior)
                 info = update(self.q_net, self.target_net, self.optimizer, batch, self.config,
@@ -252,14 +256,18 @@ class Learner:
             self.last_update = infos[-1]
         return infos
 
-    def _batch_prior(self, batch) -> tuple[np.ndarray, np.ndarray] | None:
-        """The :attr:`prior` of a batch's states and next states, or None without one."""
+    def _batch_prior(self, index: np.ndarray, batch: Transitions | None = None
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The :attr:`prior` of the states and next states in the buffer's slots ``index``
+        (``batch``: those experiences as arrays, if taken already), or None without one;
+        computed once per stored experience (:class:`crm_agent.prior_cache.PriorCache`)."""
         if self.prior is None:
             return None
-        def numpy(x):
-            return x.cpu().numpy() if isinstance(x, torch.Tensor) else x
-        return (self.prior.values(numpy(batch.obs), numpy(batch.dfa_state)),
-                self.prior.values(numpy(batch.next_obs), numpy(batch.next_dfa_state)))
+        if self._prior_cache is None:
+            self._prior_cache = PriorCache(self.buffer.capacity)
+        if batch is None:
+            batch = self.buffer.take(index)
+        return self._prior_cache.values(self.prior, self.buffer, index, batch)
 
     def _average_policy(self) -> None:
         """policy <- policy + policy_tau * (online - policy), after every gradient step."""

@@ -72,6 +72,10 @@ class ReplayBuffer:
         self.position = 0  # next slot to write
         self.size = 0      # number of valid slots
         self.added = 0     # experiences ever added (counts overwritten ones too)
+        #: Per slot, a number no other write of this buffer object gets (-1 = empty): what a
+        #: cache of values derived from the stored experiences checks (crm_agent.prior_cache).
+        self.serial = np.full(self.capacity, -1, dtype=np.int64)
+        self._writes = 0
 
     def __len__(self) -> int:
         return self.size
@@ -91,23 +95,36 @@ class ReplayBuffer:
         slots = (self.position + np.arange(count)) % self.capacity
         for name, values in zip(_FIELDS, transitions):
             self._arrays[name][slots] = values
+        self._stamp(slots)
         self.position = int((self.position + count) % self.capacity)
         self.size = min(self.size + count, self.capacity)
         self.added += added
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
-        """``batch_size`` experiences drawn uniformly with replacement, as torch tensors."""
+    def _stamp(self, slots: np.ndarray) -> None:
+        self.serial[slots] = self._writes + np.arange(len(slots))
+        self._writes += len(slots)
+
+    def sample_index(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
+        """``batch_size`` slots drawn uniformly with replacement (int64 ``[B]``)."""
         if self.size == 0:
             raise ValueError('cannot sample from an empty replay buffer')
-        index = rng.integers(0, self.size, size=batch_size)
-        return Batch(*(torch.from_numpy(self._arrays[name][index]).to(self.device)
-                       for name in _FIELDS))
+        return rng.integers(0, self.size, size=batch_size)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+        """``batch_size`` experiences drawn uniformly with replacement, as torch tensors."""
+        return self.batch(self.sample_index(batch_size, rng))
 
     def sample_arrays(self, batch_size: int, rng: np.random.Generator) -> Transitions:
         """The same draw as :meth:`sample` (same ``rng`` use), as numpy arrays."""
-        if self.size == 0:
-            raise ValueError('cannot sample from an empty replay buffer')
-        index = rng.integers(0, self.size, size=batch_size)
+        return self.take(self.sample_index(batch_size, rng))
+
+    def batch(self, index: np.ndarray) -> Batch:
+        """The experiences in slots ``index`` as torch tensors."""
+        return Batch(*(torch.from_numpy(self._arrays[name][index]).to(self.device)
+                       for name in _FIELDS))
+
+    def take(self, index: np.ndarray) -> Transitions:
+        """The experiences in slots ``index`` as numpy arrays (copies)."""
         return Transitions(*(self._arrays[name][index] for name in _FIELDS))
 
     def transitions(self) -> Transitions:
@@ -140,3 +157,5 @@ class ReplayBuffer:
         self.position = int(state['position'])
         self.size = size
         self.added = int(state['added'])
+        self.serial[:] = -1
+        self._stamp(np.arange(size))

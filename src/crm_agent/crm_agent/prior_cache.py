@@ -1,0 +1,49 @@
+"""The map prior of the replay buffer's experiences, computed once per experience (no ROS).
+
+Every gradient step needs the prior (:class:`crm_agent.map_prior.MapPrior`) of its batch's
+states and next states. Computed afresh for each batch, that interpolation cost about a third
+of a gradient step on a 12 x 10 map (cProfile, docs/experiments.md). An experience's prior
+changes only when its slot is written again or when the prior's plan is solved again (a colour
+seen for the first time: a few times per run), so this cache keeps the two values per slot of
+the buffer and computes only the ones it does not have. The values are those
+:meth:`MapPrior.values` gives (the same function on the same rows), so training is unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from crm_agent.replay_buffer import ReplayBuffer, Transitions
+
+
+class PriorCache:
+    """``values(prior, buffer, index, batch)``: the prior of ``batch`` (the experiences in the
+    buffer's slots ``index``) as ``(of obs, of next_obs)``, float32 ``[B]`` each."""
+
+    def __init__(self, capacity: int) -> None:
+        self.of_obs = np.zeros(capacity, dtype=np.float32)
+        self.of_next = np.zeros(capacity, dtype=np.float32)
+        #: the buffer's write serial each cached slot was computed for (-1 = none)
+        self.serial = np.full(capacity, -1, dtype=np.int64)
+        self._prior = None
+        self._table = None
+        self.computed = 0      # experiences whose prior was computed (for tests and probes)
+
+    def values(self, prior, buffer: ReplayBuffer, index: np.ndarray, batch: Transitions
+               ) -> tuple[np.ndarray, np.ndarray]:
+        table = prior.table()
+        if prior is not self._prior or table is not self._table:
+            self._prior, self._table = prior, table
+            self.serial[:] = -1
+        serial = buffer.serial[index]
+        stale = np.flatnonzero(self.serial[index] != serial)
+        if stale.size:
+            # a batch may draw a slot twice: compute it once
+            slots, first = np.unique(index[stale], return_index=True)
+            stale = stale[first]
+            self.of_obs[slots] = prior.values(batch.obs[stale], batch.dfa_state[stale])
+            self.of_next[slots] = prior.values(batch.next_obs[stale],
+                                               batch.next_dfa_state[stale])
+            self.serial[slots] = serial[stale]
+            self.computed += stale.size
+        return self.of_obs[index], self.of_next[index]
