@@ -21,10 +21,11 @@ class PriorCache:
     buffer's slots ``index``) as ``(of obs, of next_obs)``, float32 ``[B]`` each."""
 
     def __init__(self, capacity: int) -> None:
+        # zeros: resident only as the buffer's slots are drawn
         self.of_obs = np.zeros(capacity, dtype=np.float32)
         self.of_next = np.zeros(capacity, dtype=np.float32)
-        #: the buffer's write serial each cached slot was computed for (-1 = none)
-        self.serial = np.full(capacity, -1, dtype=np.int64)
+        #: the buffer's write serial each cached slot was computed for (0 = none)
+        self.serial = np.zeros(capacity, dtype=np.int64)
         self._prior = None
         self._table = None
         self.computed = 0      # experiences whose prior was computed (for tests and probes)
@@ -34,7 +35,7 @@ class PriorCache:
         table = prior.table()
         if prior is not self._prior or table is not self._table:
             self._prior, self._table = prior, table
-            self.serial[:] = -1
+            self.serial = np.zeros(self.serial.size, dtype=np.int64)
         serial = buffer.serial[index]
         stale = np.flatnonzero(self.serial[index] != serial)
         if stale.size:

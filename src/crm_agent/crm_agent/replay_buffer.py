@@ -72,10 +72,11 @@ class ReplayBuffer:
         self.position = 0  # next slot to write
         self.size = 0      # number of valid slots
         self.added = 0     # experiences ever added (counts overwritten ones too)
-        #: Per slot, a number no other write of this buffer object gets (-1 = empty): what a
+        #: Per slot, a number no other write of this buffer object gets (0 = empty): what a
         #: cache of values derived from the stored experiences checks (crm_agent.prior_cache).
-        self.serial = np.full(self.capacity, -1, dtype=np.int64)
-        self._writes = 0
+        #: Zeros, so that like the experiences it is resident only as the buffer fills.
+        self.serial = np.zeros(self.capacity, dtype=np.int64)
+        self._writes = 1
 
     def __len__(self) -> int:
         return self.size
@@ -157,5 +158,5 @@ class ReplayBuffer:
         self.position = int(state['position'])
         self.size = size
         self.added = int(state['added'])
-        self.serial[:] = -1
+        self.serial = np.zeros(self.capacity, dtype=np.int64)
         self._stamp(np.arange(size))
