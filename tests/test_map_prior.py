@@ -108,10 +108,15 @@ def test_the_learner_adds_it_to_every_q_value_and_a_checkpoint_keeps_it(task, tm
     loaded = load_checkpoint(path)
     assert loaded.learner.prior is not None
     np.testing.assert_allclose(loaded.learner.q_values(obs, u), with_prior, atol=1e-6)
-    # off by default, and for old runs
-    plain = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=8), seed=0)
-    attach_lookahead(plain, model, task, EXTENT)
-    assert plain.prior is None
+    # on by default; off for a run stored before it existed, and when asked
+    assert DQNConfig.from_stored({}).map_prior == 0.0
+    for config in (DQNConfig(hidden=8, map_prior=0.0), DQNConfig.from_stored({'hidden': 8})):
+        plain = Learner(OBS_DIM, task.n_states, config, seed=0)
+        attach_lookahead(plain, model, task, EXTENT)
+        assert plain.prior is None
+    default = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=8), seed=0)
+    attach_lookahead(default, model, task, EXTENT)
+    assert default.prior is not None
 
 
 def test_a_bad_weight_is_refused(task):

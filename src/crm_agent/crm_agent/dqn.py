@@ -115,15 +115,16 @@ class DQNConfig:
     """greedy episodes never take an action twice from the same exact state (the contract's
     dynamics are deterministic: a repeat loops forever and times out); it changes only episodes
     that would otherwise time out in such a loop (crm_agent.loop_breaker)"""
-    map_prior: float = 0.0
+    map_prior: float = 1.0
     """Q-values are the network's plus this weight times the value of a cell-level plan of the
     task through the map model (walls, colours seen; crm_agent.map_prior): potential-based
-    shaping, the optimal policy unchanged; 0 = off"""
+    shaping, the optimal policy unchanged; 0 = off. Needs the walls (the map topic or a
+    checkpoint's map model); without them the Q-values are the network's alone"""
 
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
     ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0, 'lookahead': 0,
-                          'shield': 0, 'break_loops': False}
+                          'shield': 0, 'break_loops': False, 'map_prior': 0.0}
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad hyperparameter."""
