@@ -261,8 +261,9 @@ def test_a_value_prior_is_learned_around_not_over():
     prior_of = np.array([0.9, -0.4, 0.7, 0.1, 0.0], np.float32)   # far from the values
     position_of = lambda obs: obs.argmax(1)                       # noqa: E731
     learner = Learner(CHAIN, 1, config, seed=0)
+    table = object()     # what the learner's cache checks: the same object, the same values
     learner.prior = type('Prior', (), {'values': lambda self, obs, u: prior_of[
-        position_of(obs)]})()
+        position_of(obs)], 'table': lambda self: table})()
     learner.buffer.add_batch(data)
     learner.train(3000)            # the learner's own path: its prior on every sampled batch
     q = learner.q_values(one_hot(np.arange(CHAIN - 1)), np.zeros(CHAIN - 1, np.int64))

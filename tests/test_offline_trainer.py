@@ -18,6 +18,7 @@ import torch
 
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.crm import tables_from_task
+from crm_agent.loop_breaker import rollout_policy
 from sapientino_contract.features import yaw_from_quaternion
 from sapientino_train.evaluation import evaluate
 from sapientino_train.offline_trainer import (OfflineError, RecordedEpisode, RecordedStep,
@@ -225,7 +226,8 @@ def test_bag_to_relabelled_experiences_to_checkpoint(ros_graph, tmp_path, capsys
     assert (model.walls == grid.blocked_grid).all()
     for col, row in grid.free_cells():
         assert model.symbols[row, col] == task.symbol_index(grid.colour_at(col, row))
-    result = evaluate(lambda o, u: checkpoint.learner.act(o, u, greedy=True), grid, task,
+    # greedy as every evaluation acts (the loop breaker included), with the recorded dynamics
+    result = evaluate(rollout_policy(checkpoint.learner), grid, task, checkpoint.dynamics,
                       n_random=5, max_steps=50)
     assert result.to_dict()['success_rate'] == summary['evaluation']['success_rate']
 

@@ -188,7 +188,13 @@ class AgentNode(Node):
         run = build_agent(self.o, self.config, inputs.description, inputs.extent, self.checkpoint,
                           inputs.map_walls, self.latest_odometry)
         for level, text in run.notes:
-            getattr(log, level)(text)   # info, warning or error
+            # one call site per level: rclpy refuses two severities from one line
+            if level == 'error':
+                log.error(text)
+            elif level == 'warning':
+                log.warning(text)
+            else:
+                log.info(text)
         self.learner, self.realtime = run.learner, run.realtime
         outputs = RunOutputs(self.o, run, inputs, self.checkpoint, self.clock, log.info)
         if self.o.lockstep:

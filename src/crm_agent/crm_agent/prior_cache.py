@@ -18,7 +18,11 @@ from crm_agent.replay_buffer import ReplayBuffer, Transitions
 
 class PriorCache:
     """``values(prior, buffer, index, batch)``: the prior of ``batch`` (the experiences in the
-    buffer's slots ``index``) as ``(of obs, of next_obs)``, float32 ``[B]`` each."""
+    buffer's slots ``index``) as ``(of obs, of next_obs)``, float32 ``[B]`` each.
+
+    ``prior``: a :class:`~crm_agent.map_prior.MapPrior` or anything with its two methods,
+    ``values(obs, dfa_state)`` and ``table()``, whose result is a new object whenever the values
+    change (the cache drops everything when it sees another one)."""
 
     def __init__(self, capacity: int) -> None:
         # zeros: resident only as the buffer's slots are drawn
