@@ -32,17 +32,19 @@ def experiences(rng, n, n_states):
         next_dfa_state=rng.integers(0, n_states, n), terminal=np.zeros(n, np.float32))
 
 
-def seen_prior(task, colours_seen: bool = True):
+def filled(task, seed: int, capacity: int, stored: int, colours_seen: bool = True):
+    """A prior (colours seen or not), a buffer of ``capacity`` holding ``stored`` random
+    experiences, and an empty cache for it."""
+    rng = np.random.default_rng(seed)
     model = MapModel.from_grid(MAP, task) if colours_seen else MapModel.from_grid(MAP)
-    return model, MapPrior(model, task.next_state, task.reward, task.terminal, EXTENT, 0.99)
+    prior = MapPrior(model, task.next_state, task.reward, task.terminal, EXTENT, 0.99)
+    buffer = ReplayBuffer(capacity, OBS_DIM)
+    buffer.add_batch(experiences(rng, stored, task.n_states))
+    return rng, model, prior, buffer, PriorCache(capacity)
 
 
 def test_cached_values_are_the_priors_own_and_computed_once_per_experience(task):
-    rng = np.random.default_rng(0)
-    _, prior = seen_prior(task)
-    buffer = ReplayBuffer(64, OBS_DIM)
-    buffer.add_batch(experiences(rng, 50, task.n_states))
-    cache = PriorCache(buffer.capacity)
+    rng, _, prior, buffer, cache = filled(task, 0, 64, 50)
     for _ in range(20):
         index = buffer.sample_index(32, rng)
         batch = buffer.take(index)
@@ -56,11 +58,7 @@ def test_cached_values_are_the_priors_own_and_computed_once_per_experience(task)
 
 
 def test_an_overwritten_slot_and_a_new_plan_are_computed_again(task):
-    rng = np.random.default_rng(1)
-    model, prior = seen_prior(task, colours_seen=False)
-    buffer = ReplayBuffer(8, OBS_DIM)
-    buffer.add_batch(experiences(rng, 8, task.n_states))
-    cache = PriorCache(buffer.capacity)
+    rng, model, prior, buffer, cache = filled(task, 1, 8, 8, colours_seen=False)
     index = np.arange(8)
     cache.values(prior, buffer, index, buffer.take(index))
     # the ring wraps: slots 0-2 hold new experiences, and only they are computed again
@@ -80,11 +78,7 @@ def test_an_overwritten_slot_and_a_new_plan_are_computed_again(task):
 
 
 def test_a_reloaded_buffer_is_not_taken_for_the_old_one(task):
-    rng = np.random.default_rng(2)
-    _, prior = seen_prior(task)
-    buffer = ReplayBuffer(8, OBS_DIM)
-    buffer.add_batch(experiences(rng, 8, task.n_states))
-    cache = PriorCache(buffer.capacity)
+    rng, _, prior, buffer, cache = filled(task, 2, 8, 8)
     index = np.arange(8)
     cache.values(prior, buffer, index, buffer.take(index))
     other = ReplayBuffer(8, OBS_DIM)
