@@ -32,17 +32,14 @@ def main(argv: list[str] | None = None) -> int:
 
     from crm_agent import learner as learner_module
     from crm_agent.dqn import DQNConfig
+    from crm_agent.prior_cache import batch_prior
     from sapientino_train.headless_trainer import TrainerOptions, train
 
     torch.set_num_threads(1)
     cached = learner_module.Learner._batch_prior
 
-    def uncached(self, index, batch=None):
-        if self.prior is None:
-            return None
-        batch = self.buffer.take(index) if batch is None else batch
-        return (self.prior.values(batch.obs, batch.dfa_state),
-                self.prior.values(batch.next_obs, batch.next_dfa_state))
+    def uncached(self, index):
+        return None if self.prior is None else batch_prior(self.prior, self.buffer.take(index))
 
     times: dict[str, list[float]] = {mode: [] for mode in MODES}
     outcome: dict[str, tuple] = {}

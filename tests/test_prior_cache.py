@@ -8,7 +8,7 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead
 from crm_agent.map_prior import MapPrior
-from crm_agent.prior_cache import PriorCache
+from crm_agent.prior_cache import PriorCache, batch_prior
 from crm_agent.replay_buffer import ReplayBuffer, Transitions
 from sapientino_contract.features import OBS_DIM, Extent
 from sapientino_contract.maps import parse_map
@@ -48,7 +48,7 @@ def test_cached_values_are_the_priors_own_and_computed_once_per_experience(task)
     for _ in range(20):
         index = buffer.sample_index(32, rng)
         batch = buffer.take(index)
-        of_obs, of_next = cache.values(prior, buffer, index, batch)
+        of_obs, of_next = cache.values(prior, buffer, index)
         # bit for bit what the prior gives for the batch: training is unchanged
         np.testing.assert_array_equal(of_obs, prior.values(batch.obs, batch.dfa_state))
         np.testing.assert_array_equal(of_next, prior.values(batch.next_obs,
@@ -60,18 +60,18 @@ def test_cached_values_are_the_priors_own_and_computed_once_per_experience(task)
 def test_an_overwritten_slot_and_a_new_plan_are_computed_again(task):
     rng, model, prior, buffer, cache = filled(task, 1, 8, 8, colours_seen=False)
     index = np.arange(8)
-    cache.values(prior, buffer, index, buffer.take(index))
+    cache.values(prior, buffer, index)
     # the ring wraps: slots 0-2 hold new experiences, and only they are computed again
     buffer.add_batch(experiences(rng, 3, task.n_states))
     computed = cache.computed
-    cache.values(prior, buffer, index, buffer.take(index))
+    cache.values(prior, buffer, index)
     assert cache.computed == computed + 3
     # the colours are seen: the plan is solved again and every cached value is replaced
     batch = buffer.take(index)
-    unseen = cache.values(prior, buffer, index, batch)[0].copy()
+    unseen = cache.values(prior, buffer, index)[0].copy()
     model.symbols[...] = np.maximum(MapModel.from_grid(MAP, task).symbols, 0)
     model.version += 1
-    of_obs, _ = cache.values(prior, buffer, index, batch)
+    of_obs, _ = cache.values(prior, buffer, index)
     assert cache.computed == computed + 3 + 8
     np.testing.assert_array_equal(of_obs, prior.values(batch.obs, batch.dfa_state))
     assert (of_obs != unseen).any()
@@ -80,12 +80,12 @@ def test_an_overwritten_slot_and_a_new_plan_are_computed_again(task):
 def test_a_reloaded_buffer_is_not_taken_for_the_old_one(task):
     rng, _, prior, buffer, cache = filled(task, 2, 8, 8)
     index = np.arange(8)
-    cache.values(prior, buffer, index, buffer.take(index))
+    cache.values(prior, buffer, index)
     other = ReplayBuffer(8, OBS_DIM)
     other.add_batch(experiences(rng, 8, task.n_states))
     buffer.load_state_dict(other.state_dict())
     batch = buffer.take(index)
-    of_obs, of_next = cache.values(prior, buffer, index, batch)
+    of_obs, of_next = cache.values(prior, buffer, index)
     np.testing.assert_array_equal(of_obs, prior.values(batch.obs, batch.dfa_state))
     np.testing.assert_array_equal(of_next, prior.values(batch.next_obs,
                                                         batch.next_dfa_state))
@@ -105,11 +105,8 @@ def test_the_learner_trains_the_same_with_the_cache(task, device_path):
             learner.fast, learner._policy_flat = None, None
         attach_lookahead(learner, MapModel.from_grid(MAP, task), task, EXTENT)
         if not cached:
-            prior = learner.prior
-            learner._batch_prior = lambda index, batch=None: (
-                lambda b: (prior.values(b.obs, b.dfa_state),
-                           prior.values(b.next_obs, b.next_dfa_state)))(
-                learner.buffer.take(index))
+            learner._batch_prior = lambda index: batch_prior(learner.prior,
+                                                             learner.buffer.take(index))
         learner.store(data, 300)
         learner.train(40)
         return learner.q_values(data.obs[:20], data.dfa_state[:20])

@@ -235,8 +235,7 @@ class Learner:
         for _ in range(n_updates):
             index = buffer.sample_index(batch_size, self.rng)
             if fast is not None:
-                batch = buffer.take(index)
-                info = fast.update(batch, self._batch_prior(index, batch))
+                info = fast.update(buffer.take(index), self._batch_prior(index))
             else:
                 batch = buffer.batch(index)
                 prior = self._batch_prior(index)
@@ -256,18 +255,15 @@ class Learner:
             self.last_update = infos[-1]
         return infos
 
-    def _batch_prior(self, index: np.ndarray, batch: Transitions | None = None
-                     ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The :attr:`prior` of the states and next states in the buffer's slots ``index``
-        (``batch``: those experiences as arrays, if taken already), or None without one;
-        computed once per stored experience (:class:`crm_agent.prior_cache.PriorCache`)."""
+    def _batch_prior(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The :attr:`prior` of the states and next states in the buffer's slots ``index``, or
+        None without one; computed once per stored experience
+        (:class:`crm_agent.prior_cache.PriorCache`)."""
         if self.prior is None:
             return None
         if self._prior_cache is None:
             self._prior_cache = PriorCache(self.buffer.capacity)
-        if batch is None:
-            batch = self.buffer.take(index)
-        return self._prior_cache.values(self.prior, self.buffer, index, batch)
+        return self._prior_cache.values(self.prior, self.buffer, index)
 
     def _average_policy(self) -> None:
         """policy <- policy + policy_tau * (online - policy), after every gradient step."""

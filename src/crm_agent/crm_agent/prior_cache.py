@@ -16,9 +16,17 @@ import numpy as np
 from crm_agent.replay_buffer import ReplayBuffer, Transitions
 
 
+def batch_prior(prior, batch: Transitions) -> tuple[np.ndarray, np.ndarray]:
+    """The prior of every row of ``batch``, computed now: ``(of obs, of next_obs)``, float32
+    ``[B]`` each (what :class:`PriorCache` keeps)."""
+    return (prior.values(batch.obs, batch.dfa_state),
+            prior.values(batch.next_obs, batch.next_dfa_state))
+
+
 class PriorCache:
-    """``values(prior, buffer, index, batch)``: the prior of ``batch`` (the experiences in the
-    buffer's slots ``index``) as ``(of obs, of next_obs)``, float32 ``[B]`` each.
+    """``values(prior, buffer, index)``: the prior of the experiences in the buffer's slots
+    ``index`` as ``(of obs, of next_obs)``, float32 ``[B]`` each; only the slots it does not
+    have (or that were written since) are taken from the buffer and computed.
 
     ``prior``: a :class:`~crm_agent.map_prior.MapPrior` or anything with its two methods,
     ``values(obs, dfa_state)`` and ``table()``, whose result is a new object whenever the values
@@ -34,21 +42,16 @@ class PriorCache:
         self._table = None
         self.computed = 0      # experiences whose prior was computed (for tests and probes)
 
-    def values(self, prior, buffer: ReplayBuffer, index: np.ndarray, batch: Transitions
+    def values(self, prior, buffer: ReplayBuffer, index: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
         table = prior.table()
         if prior is not self._prior or table is not self._table:
             self._prior, self._table = prior, table
             self.serial = np.zeros(self.serial.size, dtype=np.int64)
-        serial = buffer.serial[index]
-        stale = np.flatnonzero(self.serial[index] != serial)
+        # a batch may draw a slot twice: each stale slot is computed once
+        stale = np.unique(index[self.serial[index] != buffer.serial[index]])
         if stale.size:
-            # a batch may draw a slot twice: compute it once
-            slots, first = np.unique(index[stale], return_index=True)
-            stale = stale[first]
-            self.of_obs[slots] = prior.values(batch.obs[stale], batch.dfa_state[stale])
-            self.of_next[slots] = prior.values(batch.next_obs[stale],
-                                               batch.next_dfa_state[stale])
-            self.serial[slots] = serial[stale]
+            self.of_obs[stale], self.of_next[stale] = batch_prior(prior, buffer.take(stale))
+            self.serial[stale] = buffer.serial[stale]
             self.computed += stale.size
         return self.of_obs[index], self.of_next[index]

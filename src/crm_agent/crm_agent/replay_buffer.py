@@ -115,10 +115,6 @@ class ReplayBuffer:
         """``batch_size`` experiences drawn uniformly with replacement, as torch tensors."""
         return self.batch(self.sample_index(batch_size, rng))
 
-    def sample_arrays(self, batch_size: int, rng: np.random.Generator) -> Transitions:
-        """The same draw as :meth:`sample` (same ``rng`` use), as numpy arrays."""
-        return self.take(self.sample_index(batch_size, rng))
-
     def batch(self, index: np.ndarray) -> Batch:
         """The experiences in slots ``index`` as torch tensors."""
         return Batch(*(torch.from_numpy(self._arrays[name][index]).to(self.device)
