@@ -1,6 +1,6 @@
 """Split bags: the latched state of a series, with and without ``repeat_transient_local``.
 
-A window of a ``./run.sh`` bag (its latched state, then 3 s before the steps and the steps) is
+A window of a ``./run.sh`` bag (its latched state, then up to 3 s before the steps and the steps) is
 replayed into two live recorders splitting every 2.5 s, one repeating the latched messages at
 the start of every file. Both series read as the original window, bag episodes and
 ``train_offline`` work on them, and on a later file alone: the file itself has the latched
@@ -42,7 +42,9 @@ def test_split_series_and_their_later_files_keep_the_latched_state(ros_graph, ru
                                                                    tmp_path, capsys):
     bag = BagReader(run_sh_bag)
     steps = step_times(bag)
-    start, end = steps[0] - 3_000_000_000, steps[-1] + 200_000_000
+    # up to 3 s before the first step, never before the bag itself starts
+    start = max(steps[0] - 3_000_000_000, bag.metadata.starting_time_ns)
+    end = steps[-1] + 200_000_000
     offset = (start - bag.metadata.starting_time_ns) / 1e9
     expected = expected_window(bag, start, end)
     plain_path, repeat_path = tmp_path / 'split', tmp_path / 'split_1'
