@@ -13,6 +13,11 @@ learner (its map model as trained) and runs the evaluation protocol
 (sapientino_train.evaluation: the fixed start and 100 random ones); one JSON line each:
 success, failure-state entries, mean length. Separates what the shield and the loop breaker
 (crm_agent.loop_breaker) do when acting from what they did to training.
+
+``--table`` adds a markdown table at the end: a row per checkpoint, a column per setting, each
+cell ``success % / failure-state entries / fixed-start length`` with the length as a multiple
+of the planner's optimum where the run's benchmark folder has it (``planner.json`` beside
+``runs/``, written by ``bench.py``).
 """
 
 from __future__ import annotations
@@ -52,7 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--margins', type=float, nargs='+', default=None,
                         help='lookahead margins to act with (default: the stored one)')
     parser.add_argument('--suite-dir', default=str(ROOT / 'bench' / 'generated_suite'))
+    parser.add_argument('--table', action='store_true',
+                        help='end with a markdown table of every checkpoint and setting')
     args = parser.parse_args(argv)
+    rows = []
     for path in map(Path, args.checkpoints):
         grid = load_map(map_of(path, Path(args.suite_dir)))
         for horizon, breaker, ahead, margin in itertools.product(
@@ -72,16 +80,61 @@ def main(argv: list[str] | None = None) -> int:
                              Dynamics(v_max=loaded.extent.v_max))
             result = evaluate(rollout_policy(learner), grid, task,
                               Dynamics(v_max=loaded.extent.v_max))
-            print(json.dumps({'checkpoint': str(path), 'trained_with_shield': trained_with,
-                              'shield': horizon, 'break_loops': breaker,
-                              'lookahead': learner.config.lookahead,
-                              'margin': learner.config.lookahead_margin,
-                              'success': round(result.success_rate, 3),
-                              'failures': result.failures,
-                              'mean_length': round(result.mean_length, 1),
-                              'fixed_start_success': result.fixed_start_success,
-                              'fixed_start_length': result.fixed_start_length}), flush=True)
+            row = {'checkpoint': str(path), 'trained_with_shield': trained_with,
+                   'shield': horizon, 'break_loops': breaker,
+                   'lookahead': learner.config.lookahead,
+                   'margin': learner.config.lookahead_margin,
+                   'success': round(result.success_rate, 3),
+                   'failures': result.failures,
+                   'mean_length': round(result.mean_length, 1),
+                   'fixed_start_success': result.fixed_start_success,
+                   'fixed_start_length': result.fixed_start_length}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    if args.table:
+        print('\n' + table(rows))
     return 0
+
+
+def planner_optimum(checkpoint: Path) -> int | None:
+    """The planner's fixed-start optimum of the checkpoint's map, from the ``planner.json``
+    of its benchmark folder (``<out>/runs/<run>/checkpoints/<file>``); None without one."""
+    run = checkpoint.parent.parent
+    path = run.parent.parent / 'planner.json'
+    if not path.is_file():
+        return None
+    name = run.name.rsplit('_', 2)[0]
+    for key, entry in json.loads(path.read_text()).items():
+        if key.split('@')[0] == name and entry.get('steps'):
+            return int(entry['steps'])
+    return None
+
+
+def table(rows: list[dict]) -> str:
+    """Markdown: a row per checkpoint, a column per (shield, loop breaker, lookahead, margin)."""
+    def setting(row):
+        return (row['shield'], row['break_loops'], row['lookahead'], row['margin'])
+
+    settings = list(dict.fromkeys(setting(r) for r in rows))
+    checkpoints = list(dict.fromkeys(r['checkpoint'] for r in rows))
+    cells = {(r['checkpoint'], setting(r)): r for r in rows}
+    head = ['run'] + [f'shield {h}, loop breaker {b}, lookahead {a} ({m})'
+                      for h, b, a, m in settings]
+    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    for checkpoint in checkpoints:
+        optimum = planner_optimum(Path(checkpoint))
+        out = [Path(checkpoint).parent.parent.name]
+        for key in settings:
+            row = cells.get((checkpoint, key))
+            if row is None:
+                out.append('-')
+                continue
+            length = row['fixed_start_length']
+            fixed = ('fixed start failed' if not row['fixed_start_success'] else
+                     f'{length / optimum:.2f} x' if optimum else f'{length} steps')
+            out.append(f"{100 * row['success']:.0f} % / {row['failures']} / {fixed}")
+        lines.append('| ' + ' | '.join(out) + ' |')
+    return '\n'.join(lines)
 
 
 if __name__ == '__main__':

@@ -259,6 +259,48 @@ def test_lookahead_probe_at_horizon_0_is_the_plain_greedy_evaluation(tmp_path, c
     assert json.loads(capsys.readouterr().out.splitlines()[0])['model'] == 'true map'
 
 
+def test_shield_eval_table_has_every_setting_of_every_checkpoint(tmp_path, capsys):
+    import shield_eval
+    from automaton_monitor.task import Task
+    from crm_agent.checkpoint import load_checkpoint
+    from crm_agent.dqn import DQNConfig
+    from crm_agent.loop_breaker import rollout_policy
+    from sapientino_train.evaluation import evaluate
+    from sapientino_train.headless_trainer import TrainerOptions, train
+    from sapientino_contract.maps import load_map
+
+    out = tmp_path / 'bench_out'     # a bench.py folder: runs/<map>_<config>_s<seed>/
+    result = train(TrainerOptions(map='map1_easy', episodes=4, robots=4, max_episode_steps=60,
+                                  eval_every=0, eval_starts=2,
+                                  run_dir=str(out / 'runs' / 'map1_easy_crm_s0'), quiet=True,
+                                  tensorboard=False),
+                   DQNConfig(hidden=16, batch_size=16, learning_starts=20))
+    (out / 'planner.json').write_text(json.dumps({'map1_easy@0.1': {'steps': 16}}))
+    assert shield_eval.main([result.last_checkpoint, '--horizons', '3', '0',
+                             '--break-loops', 'on', 'off', '--lookaheads', '0', '3',
+                             '--margins', '0.02', '--table']) == 0
+    text = capsys.readouterr().out
+    rows = [json.loads(line) for line in text.splitlines() if line.startswith('{')]
+    assert len(rows) == 8
+    assert len({(r['shield'], r['break_loops'], r['lookahead']) for r in rows}) == 8
+    # the stored settings act as the trainer's own evaluation does
+    loaded = load_checkpoint(result.last_checkpoint)
+    plain = evaluate(rollout_policy(loaded.learner), load_map('map1_easy'),
+                     Task.from_description(loaded.dfa_description))
+    stored = next(r for r in rows if (r['shield'], r['break_loops'], r['lookahead']) ==
+                  (3, 'on', 3))
+    assert (stored['success'], stored['fixed_start_length']) == (
+        round(plain.success_rate, 3), plain.fixed_start_length)
+    table = text[text.index('| run |'):].splitlines()
+    assert len(table) == 3 and table[0].count('shield ') == 8
+    cells = table[2].strip('| ').split(' | ')
+    assert cells[0] == 'map1_easy_crm_s0' and len(cells) == 9
+    for row, cell in zip(rows, cells[1:]):
+        fixed = (f"{row['fixed_start_length'] / 16:.2f} x" if row['fixed_start_success']
+                 else 'fixed start failed')
+        assert cell == f"{100 * row['success']:.0f} % / {row['failures']} / {fixed}"
+
+
 def test_bench_runs_the_generated_suite(tmp_path):
     """--suite generated: a generated map (file + task with a failure state) trains, the
     planner's optimum is of its task, and the tables report greedy failure entries."""
