@@ -81,6 +81,29 @@ def test_safe_actions_equal_the_scalar_dynamics_enumeration(never, horizon):
     assert got[2].all()            # committed: nothing left to choose, no restriction
 
 
+# Poses a hair from a cell boundary, one step (at their speed) short of it: the robot's own
+# (float64) next position lies inside the yellow row, the float32 features' just outside it.
+ON_THE_EDGE = [RobotState(6.0, 2.599999999999, 90.0, 0.1),
+               RobotState(4.0, 1.400000000001, 270.0, 0.1)]
+
+
+@pytest.mark.parametrize('horizon', [1, 3])
+def test_no_action_is_called_safe_that_the_robots_own_pose_makes_unsafe(never, horizon):
+    model = MapModel.from_grid(MAP, never)
+    shield = Shield(model, never.next_state, never.terminal, failure_states(never), EXTENT,
+                    horizon)
+    u = np.full(len(ON_THE_EDGE), never.dfa.initial)
+    got = shield.safe(features(ON_THE_EDGE), u)
+    for i, state in enumerate(ON_THE_EDGE):
+        truth = scalar_safe(MAP, never, state, int(u[i]), horizon)
+        # the case itself: from the features' pose, NOP would look safe
+        pose = RobotState(*(float(value[0]) for value in snapped_pose(
+            features([state]), EXTENT, DYN)))
+        assert scalar_safe(MAP, never, pose, int(u[i]), horizon)[4] and not truth[4]
+        assert not (got[i] & ~truth).any(), (state, got[i], truth)
+        assert got[i][3]      # braking stays safe
+
+
 def test_a_colour_never_seen_is_not_avoided(never):
     shield = Shield(MapModel(MAP.blocked_grid), never.next_state, never.terminal,
                     failure_states(never), EXTENT, 3)

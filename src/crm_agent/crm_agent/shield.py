@@ -14,6 +14,16 @@ action is safe (the robot is already committed) it does not restrict. A cell nev
 robot from colours it has seen; a task without failure states never restricts anything (the
 six seed tasks), and the learner's random draws are the same as without a shield there.
 
+The pose comes from the observation's float32 features, a few millionths of a cell off the
+robot's own (float64) pose, and the contract's dynamics step by exact tenths: a robot moving
+along a column at 0.3 cells per step from y = 1.2 lands on the cell boundary 1.5 itself, where
+which cell it enters (and so whether it enters the forbidden colour) is decided by the last
+bits. So a continuation that comes within ``POSITION_TOLERANCE`` of a cell boundary counts
+as safe only if it is safe from the four poses that far away diagonally too: whichever side of
+the boundary the robot really is on, one of them is on that side (without this, the final
+policies of two generated benchmark runs entered a failure state from one start each in that
+way: docs/experiments.md, 2026-12-24). The others are checked once, as before.
+
 Measured (BENCHMARKS.md, "Generated suite"): acting through the shield never lowered the
 greedy success of a trained policy and took its failure-state entries to 0 on five of six
 generated maps; shielding exploration too solved two small maps but collapsed on the largest,
@@ -30,6 +40,14 @@ from crm_agent.lookahead import NO_EVENT, MapModel, check_extent, snapped_pose, 
 from sapientino_contract.dynamics import Dynamics
 from sapientino_contract.features import Extent
 from sapientino_contract.vector_sim import VectorSim
+
+#: How far (cells) the shield's pose may be from the robot's: the float32 features' position
+#: error is below 2e-6 cells on maps up to 64 cells across; this leaves a margin of five.
+POSITION_TOLERANCE = 1e-5
+#: The poses a continuation that comes that near a cell boundary is checked from: the pose and
+#: its four diagonal neighbours.
+_OFFSETS = POSITION_TOLERANCE * np.array([(0.0, 0.0), (1.0, 1.0), (1.0, -1.0), (-1.0, 1.0),
+                                          (-1.0, -1.0)])
 
 
 class Shield:
@@ -89,23 +107,24 @@ class Shield:
         if robots.size == 0:
             return out
         n_seq = self.sequences.shape[0]
-        robot = np.repeat(robots, n_seq)
+        robot = np.repeat(robots, n_seq)           # rows: robot, then sequence
         seq = np.tile(np.arange(n_seq), robots.size)
         x, y, theta, v = snapped_pose(obs[robots], self.extent, self.dyn)
-        sim = VectorSim(self._grid, self.dyn, robot.shape[0], codes=self._codes)
-        sim.reset(np.arange(robot.shape[0]), np.repeat(x, n_seq), np.repeat(y, n_seq),
-                  np.repeat(theta, n_seq))
-        sim.v = np.repeat(v, n_seq)
-        eu = u[robot]
-        done = np.zeros(robot.shape[0], dtype=bool)
-        failed = np.zeros(robot.shape[0], dtype=bool)
-        for k in range(self.horizon):
-            codes = sim.step(np.where(done, 4, self.sequences[seq, k]))
-            symbol = np.where(codes >= 0, codes, NO_EVENT)
-            nxt = np.where(done, eu, self.next_state[eu, symbol])
-            failed |= ~done & self.failure[nxt]
-            done |= self.terminal[eu, symbol]
-            eu = nxt
+        pose = (np.repeat(x, n_seq), np.repeat(y, n_seq), np.repeat(theta, n_seq),
+                np.repeat(v, n_seq))
+        failed, near = self._rollouts(*pose, u[robot], seq)
+        # Continuations that came within the tolerance of a cell boundary: again from the
+        # four poses around, and unsafe if unsafe from any of them.
+        again = np.nonzero(near & ~failed)[0]
+        if again.size:
+            n_off = _OFFSETS.shape[0] - 1
+            rows = np.tile(again, n_off)
+            dx, dy = (np.repeat(_OFFSETS[1:, i], again.size) for i in (0, 1))
+            px = np.clip(pose[0][rows] + dx, 0.0, self.extent.width - 1.0)
+            py = np.clip(pose[1][rows] + dy, 0.0, self.extent.height - 1.0)
+            around, _ = self._rollouts(px, py, pose[2][rows], pose[3][rows], u[robot][rows],
+                                       seq[rows])
+            failed[again] |= around.reshape(n_off, again.size).any(axis=0)
         ok = ~failed.reshape(robots.size, n_seq)
         first = self.sequences[:, 0]
         safe = np.zeros((robots.size, self.n_actions), dtype=bool)
@@ -115,3 +134,30 @@ class Shield:
         safe[none] = True
         out[robots] = safe
         return out
+
+    def _rollouts(self, x, y, theta, v, u, seq) -> tuple[np.ndarray, np.ndarray]:
+        """Each row's continuation ``self.sequences[seq]`` from pose ``(x, y, theta, v)`` in
+        DFA state ``u``: (entered a failure state, came within ``POSITION_TOLERANCE`` of a
+        cell boundary on the way), bool arrays."""
+        n = x.shape[0]
+        sim = VectorSim(self._grid, self.dyn, n, codes=self._codes)
+        sim.reset(np.arange(n), x, y, theta)
+        sim.v = np.array(v, dtype=np.float64)
+        near = _near_boundary(sim.x) | _near_boundary(sim.y)
+        eu = np.array(u, dtype=np.int64)
+        done = np.zeros(n, dtype=bool)
+        failed = np.zeros(n, dtype=bool)
+        for k in range(self.horizon):
+            codes = sim.step(np.where(done, 4, self.sequences[seq, k]))
+            near |= ~done & (_near_boundary(sim.x) | _near_boundary(sim.y))
+            symbol = np.where(codes >= 0, codes, NO_EVENT)
+            nxt = np.where(done, eu, self.next_state[eu, symbol])
+            failed |= ~done & self.failure[nxt]
+            done |= self.terminal[eu, symbol]
+            eu = nxt
+        return failed, near
+
+
+def _near_boundary(coord: np.ndarray) -> np.ndarray:
+    """Within ``POSITION_TOLERANCE`` of a cell boundary (a half-integer coordinate)."""
+    return np.abs(np.abs(coord - np.rint(coord)) - 0.5) < POSITION_TOLERANCE
