@@ -44,10 +44,9 @@ from sapientino_contract.vector_sim import VectorSim
 #: How far (cells) the shield's pose may be from the robot's: the float32 features' position
 #: error is below 2e-6 cells on maps up to 64 cells across; this leaves a margin of five.
 POSITION_TOLERANCE = 1e-5
-#: The poses a continuation that comes that near a cell boundary is checked from: the pose and
-#: its four diagonal neighbours.
-_OFFSETS = POSITION_TOLERANCE * np.array([(0.0, 0.0), (1.0, 1.0), (1.0, -1.0), (-1.0, 1.0),
-                                          (-1.0, -1.0)])
+#: Where a continuation that comes that near a cell boundary is checked from besides the pose:
+#: its four diagonal neighbours at that distance (x, y offsets in cells).
+_AROUND = POSITION_TOLERANCE * np.array([(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)])
 
 
 class Shield:
@@ -109,22 +108,21 @@ class Shield:
         n_seq = self.sequences.shape[0]
         robot = np.repeat(robots, n_seq)           # rows: robot, then sequence
         seq = np.tile(np.arange(n_seq), robots.size)
-        x, y, theta, v = snapped_pose(obs[robots], self.extent, self.dyn)
-        pose = (np.repeat(x, n_seq), np.repeat(y, n_seq), np.repeat(theta, n_seq),
-                np.repeat(v, n_seq))
-        failed, near = self._rollouts(*pose, u[robot], seq)
+        x, y, theta, v = (np.repeat(a, n_seq)
+                          for a in snapped_pose(obs[robots], self.extent, self.dyn))
+        eu = u[robot]
+        failed, near = self._rollouts(x, y, theta, v, eu, seq)
         # Continuations that came within the tolerance of a cell boundary: again from the
         # four poses around, and unsafe if unsafe from any of them.
         again = np.nonzero(near & ~failed)[0]
         if again.size:
-            n_off = _OFFSETS.shape[0] - 1
-            rows = np.tile(again, n_off)
-            dx, dy = (np.repeat(_OFFSETS[1:, i], again.size) for i in (0, 1))
-            px = np.clip(pose[0][rows] + dx, 0.0, self.extent.width - 1.0)
-            py = np.clip(pose[1][rows] + dy, 0.0, self.extent.height - 1.0)
-            around, _ = self._rollouts(px, py, pose[2][rows], pose[3][rows], u[robot][rows],
-                                       seq[rows])
-            failed[again] |= around.reshape(n_off, again.size).any(axis=0)
+            rows = np.tile(again, len(_AROUND))
+            dx, dy = (np.repeat(_AROUND[:, i], again.size) for i in (0, 1))
+            around, _ = self._rollouts(
+                np.clip(x[rows] + dx, 0.0, self.extent.width - 1.0),
+                np.clip(y[rows] + dy, 0.0, self.extent.height - 1.0),
+                theta[rows], v[rows], eu[rows], seq[rows])
+            failed[again] |= around.reshape(len(_AROUND), again.size).any(axis=0)
         ok = ~failed.reshape(robots.size, n_seq)
         first = self.sequences[:, 0]
         safe = np.zeros((robots.size, self.n_actions), dtype=bool)
