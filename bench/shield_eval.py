@@ -39,9 +39,17 @@ from sapientino_train.evaluation import evaluate
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def run_of(checkpoint: Path) -> Path:
+    """The run folder of a checkpoint, ``<out>/runs/<map>_<config>_s<seed>/checkpoints/*``."""
+    return checkpoint.parent.parent
+
+
+def map_name_of(checkpoint: Path) -> str:
+    return run_of(checkpoint).name.rsplit('_', 2)[0]
+
+
 def map_of(checkpoint: Path, suite_dir: Path) -> str:
-    run = checkpoint.parent.parent.name            # <map>_<config>_s<seed>
-    name = run.rsplit('_', 2)[0]
+    name = map_name_of(checkpoint)
     path = suite_dir / f'{name}.txt'
     return str(path) if path.exists() else name    # a seed map by its name
 
@@ -99,11 +107,10 @@ def main(argv: list[str] | None = None) -> int:
 def planner_optimum(checkpoint: Path) -> int | None:
     """The planner's fixed-start optimum of the checkpoint's map, from the ``planner.json``
     of its benchmark folder (``<out>/runs/<run>/checkpoints/<file>``); None without one."""
-    run = checkpoint.parent.parent
-    path = run.parent.parent / 'planner.json'
+    path = run_of(checkpoint).parent.parent / 'planner.json'
     if not path.is_file():
         return None
-    name = run.name.rsplit('_', 2)[0]
+    name = map_name_of(checkpoint)
     for key, entry in json.loads(path.read_text()).items():
         if key.split('@')[0] == name and entry.get('steps'):
             return int(entry['steps'])
@@ -123,7 +130,7 @@ def table(rows: list[dict]) -> str:
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for checkpoint in checkpoints:
         optimum = planner_optimum(Path(checkpoint))
-        out = [Path(checkpoint).parent.parent.name]
+        out = [run_of(Path(checkpoint)).name]
         for key in settings:
             row = cells.get((checkpoint, key))
             if row is None:

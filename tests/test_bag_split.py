@@ -1,11 +1,11 @@
 """Split bags: the latched state of a series, with and without ``repeat_transient_local``.
 
-A window of a ``./run.sh`` bag (its latched state, then up to 3 s before the steps and the steps) is
-replayed into two live recorders splitting every 2.5 s, one repeating the latched messages at
-the start of every file. Both series read as the original window, bag episodes and
-``train_offline`` work on them, and on a later file alone: the file itself has the latched
-state when it was repeated, else the reader takes it from the series' first file. The later
-file of the plain series is replayed into a fresh recorder: latched state first.
+A window of a ``./run.sh`` bag (its latched state, then up to 3 s before the steps and the
+steps) is replayed into two live recorders splitting every 2.5 s, one repeating the latched
+messages at the start of every file. Both series read as the original window, bag episodes
+and ``train_offline`` work on them, and on a later file alone: the file itself has the
+latched state when it was repeated, else the reader takes it from the series' first file. The
+later file of the plain series is replayed into a fresh recorder: latched state first.
 """
 
 import shutil
