@@ -301,6 +301,19 @@ def test_shield_eval_table_has_every_setting_of_every_checkpoint(tmp_path, capsy
         assert cell == f"{100 * row['success']:.0f} % / {row['failures']} / {fixed}"
 
 
+def test_shield_cost_times_both_shields_and_restores_the_real_one(capsys):
+    import shield_cost
+    import crm_agent.shield as shield_module
+
+    near = shield_module._near_boundary
+    assert shield_cost.main(['--calls', '1']) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 12       # 3 speeds x 2 rounds x (before, after)
+    assert {line.split(':')[1].split()[0] for line in lines} == {'before', 'after'}
+    assert all(line.endswith('ms per call of 101 robots') for line in lines)
+    assert shield_module._near_boundary is near
+
+
 def test_bench_runs_the_generated_suite(tmp_path):
     """--suite generated: a generated map (file + task with a failure state) trains, the
     planner's optimum is of its task, and the tables report greedy failure entries."""
