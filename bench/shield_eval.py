@@ -64,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='lookahead horizons to act with (default: the stored one)')
     parser.add_argument('--margins', type=float, nargs='+', default=None,
                         help='lookahead margins to act with (default: the stored one)')
+    parser.add_argument('--loop-resolutions', type=float, nargs='+', default=None,
+                        help='loop breaker pose resolutions (cells; 0 = exact states only) to '
+                             'act with (default: the stored one)')
     parser.add_argument('--suite-dir', default=str(ROOT / 'bench' / 'generated_suite'))
     parser.add_argument('--table', action='store_true',
                         help='end with a markdown table of every checkpoint and setting')
@@ -71,9 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for path in map(Path, args.checkpoints):
         grid = load_map(map_of(path, Path(args.suite_dir)))
-        for horizon, breaker, ahead, margin in itertools.product(
+        for horizon, breaker, ahead, margin, resolution in itertools.product(
                 args.horizons, args.break_loops, args.lookaheads or [None],
-                args.margins or [None]):
+                args.margins or [None], args.loop_resolutions or [None]):
             loaded = load_checkpoint(path)
             learner = loaded.learner
             trained_with = learner.config.shield
@@ -81,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
                 learner.config.lookahead = ahead
             if margin is not None:
                 learner.config.lookahead_margin = margin
+            if resolution is not None:
+                learner.config.loop_resolution = resolution
             task = Task.from_description(loaded.dfa_description)
             learner.config.shield = horizon
             learner.config.break_loops = breaker == 'on'
@@ -92,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
                    'shield': horizon, 'break_loops': breaker,
                    'lookahead': learner.config.lookahead,
                    'margin': learner.config.lookahead_margin,
+                   'loop_resolution': learner.config.loop_resolution,
                    'success': round(result.success_rate, 3),
                    'failures': result.failures,
                    'mean_length': round(result.mean_length, 1),
@@ -120,13 +126,14 @@ def planner_optimum(checkpoint: Path) -> int | None:
 def table(rows: list[dict]) -> str:
     """Markdown: a row per checkpoint, a column per (shield, loop breaker, lookahead, margin)."""
     def setting(row):
-        return (row['shield'], row['break_loops'], row['lookahead'], row['margin'])
+        return (row['shield'], row['break_loops'], row['lookahead'], row['margin'],
+                row['loop_resolution'])
 
     settings = list(dict.fromkeys(setting(r) for r in rows))
     checkpoints = list(dict.fromkeys(r['checkpoint'] for r in rows))
     cells = {(r['checkpoint'], setting(r)): r for r in rows}
-    head = ['run'] + [f'shield {h}, loop breaker {b}, lookahead {a} ({m})'
-                      for h, b, a, m in settings]
+    head = ['run'] + [f'shield {h}, loop breaker {b} ({r}), lookahead {a} ({m})'
+                      for h, b, a, m, r in settings]
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for checkpoint in checkpoints:
         optimum = planner_optimum(Path(checkpoint))

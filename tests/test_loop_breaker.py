@@ -1,14 +1,16 @@
 """Greedy acting that never repeats an action from the same state (crm_agent.loop_breaker)."""
 
 import numpy as np
+import pytest
 import torch
 
 from automaton_monitor.task import Task
 from crm_agent.dqn import DQNConfig
 from crm_agent.learner import Learner
+from crm_agent.lookahead import attach_lookahead
 from crm_agent.loop_breaker import LoopBreaker, rollout_policy
-from sapientino_contract.dynamics import Dynamics
-from sapientino_contract.features import OBS_DIM
+from sapientino_contract.dynamics import Action, Dynamics
+from sapientino_contract.features import OBS_DIM, Extent, map_state_features
 from sapientino_contract.maps import parse_map
 from sapientino_train.evaluation import evaluate, evaluation_starts, rollouts
 
@@ -99,3 +101,54 @@ def test_an_evaluation_through_the_loop_breaker_gets_out_of_a_greedy_loop():
 def test_old_runs_act_without_it():
     assert DQNConfig().break_loops
     assert not DQNConfig.from_stored({}).break_loops
+
+
+def pose_obs(*poses, extent):
+    """Features of (column, row, heading deg, speed) poses, as the agent sees them."""
+    x, y, theta, v = (np.array(c, dtype=np.float64) for c in zip(*poses))
+    return map_state_features(x, y, theta, v, extent).astype(np.float32)
+
+
+def test_re_entering_a_pose_it_left_it_takes_another_action_but_may_stay_in_one():
+    """The near-repeat of the generated benchmark's gen08 (seed 0, final policy): pushed against
+    the left border the robot turns and drives on, and comes back to heading 120 a few hundredths
+    of a cell from where it was: no exact repeat, so only the pose rule sees the loop."""
+    extent = Extent(12, 10, 0.4)
+    first, turned, back = pose_obs((0.0, 0.37, 120, 0.0), (0.0, 0.29, 150, 0.0),
+                                   (0.0, 0.29, 120, 0.0), extent=extent)
+    u = np.zeros(1, np.int64)
+    exact, by_pose = LoopBreaker(5), LoopBreaker(5, extent, 0.25)
+    for breaker in (exact, by_pose):
+        breaker.record(['r'], first[None], u, np.array([Action.FORWARD]))
+        breaker.record(['r'], turned[None], u, np.array([Action.RIGHT]))
+    assert exact.allowed(['r'], back[None], u) is None      # a state it never acted from
+    allowed = by_pose.allowed(['r'], back[None], u)
+    assert allowed is not None and not allowed[0, Action.FORWARD] and allowed[0].sum() == 4
+    # another DFA state or a pose further than the resolution: not the same pose
+    assert by_pose.allowed(['r'], back[None], np.ones(1, np.int64)) is None
+    assert by_pose.allowed(['r'], pose_obs((0.0, 0.6, 120, 0.0), extent=extent), u) is None
+    # staying in a pose (driving straight through it, several real-time ticks) is free
+    moving = pose_obs((3.0, 3.0, 0, 0.4), (3.04, 3.0, 0, 0.4), (3.08, 3.0, 0, 0.4),
+                      extent=extent)
+    for k in range(3):
+        assert by_pose.allowed(['s'], moving[k:k + 1], u) is None
+        by_pose.record(['s'], moving[k:k + 1], u, np.array([Action.NOP]))
+    by_pose.reset('r')
+    assert by_pose.allowed(['r'], back[None], u) is None
+
+
+def test_rollouts_key_poses_by_the_map_the_lookahead_knows():
+    """What the trainers' evaluations get (rollout_policy): the learner's config and the extent
+    attach_lookahead gave it; old runs and ``loop_resolution=0`` keep exact states only."""
+    task = Task.from_task_string('blue')
+    learner = spinning_learner(DQNConfig(hidden=4, policy_tau=1.0))
+    extent = Extent(GRID.cols, GRID.rows, 0.4)
+    attach_lookahead(learner, None, task, extent)
+    breaker = rollout_policy(learner).breaker
+    assert breaker.resolution == DQNConfig().loop_resolution == 0.25
+    assert breaker.extent is extent
+    learner.config.loop_resolution = 0.0
+    assert rollout_policy(learner).breaker.resolution == 0.0
+    assert DQNConfig.from_stored({}).loop_resolution == 0.0
+    with pytest.raises(ValueError, match='loop_resolution'):
+        DQNConfig(loop_resolution=-1.0).validate()

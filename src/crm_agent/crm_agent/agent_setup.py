@@ -31,7 +31,7 @@ from crm_agent.dqn import DQNConfig
 from crm_agent.learner import Learner
 from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
 from crm_agent.lookahead import UNSEEN, MapModel, attach_lookahead
-from crm_agent.loop_breaker import LoopBreaker
+from crm_agent.loop_breaker import for_learner as loop_breaker_for
 from crm_agent.map_prior import map_prior_for
 from crm_agent.odometry_prediction import OdometryPredictor
 from crm_agent.options import parameter_table
@@ -293,7 +293,7 @@ def build_agent(options: AgentOptions, config: DQNConfig, description: dict, ext
         OdometryPredictor(extent, options.dynamics,
                           None if map_model is None else map_model.walls).predict
         if options.odom_predict else None,
-        LoopBreaker(learner.n_actions) if learner.config.break_loops else None)
+        loop_breaker_for(learner, extent))
     notes.append(('info', f'task {description.get("formula")!r}: {n_states} DFA states '
                           f'({len(decision)} decision states), map extent {extent.width} x '
                           f'{extent.height}; starting {options.episodes} {options.mode} '

@@ -115,6 +115,11 @@ class DQNConfig:
     """greedy episodes never take an action twice from the same exact state (the contract's
     dynamics are deterministic: a repeat loops forever and times out); it changes only episodes
     that would otherwise time out in such a loop (crm_agent.loop_breaker)"""
+    loop_resolution: float = 0.25
+    """cells: with ``break_loops``, a greedy robot that re-enters a pose it left earlier in
+    the episode (position to this many cells, heading to the degree, speed to 0.01 m/s, DFA
+    state) does not take an action it took on entering it before: the near-repeats at a wall
+    or the border that exact states miss; 0 = exact states only"""
     map_prior: float = 1.0
     """Q-values are the network's plus this weight times the value of a cell-level plan of the
     task through the map model (walls, colours seen; crm_agent.map_prior): potential-based
@@ -124,7 +129,8 @@ class DQNConfig:
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
     ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0, 'lookahead': 0,
-                          'shield': 0, 'break_loops': False, 'map_prior': 0.0}
+                          'shield': 0, 'break_loops': False, 'map_prior': 0.0,
+                          'loop_resolution': 0.0}
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad hyperparameter."""
@@ -149,6 +155,7 @@ class DQNConfig:
             ('lookahead', 0 <= self.lookahead <= 6),
             ('lookahead_margin', self.lookahead_margin >= 0.0),
             ('shield', 0 <= self.shield <= 6), ('map_prior', self.map_prior >= 0.0),
+            ('loop_resolution', self.loop_resolution >= 0.0),
         ]
         for name, ok in checks:
             if not ok:

@@ -85,6 +85,9 @@ class Learner:
         #: crm_agent.map_prior.MapPrior added to every Q-value (``config.map_prior`` > 0;
         #: attached with the lookahead), or None
         self.prior = None
+        #: the map's Extent (attached with the lookahead): greedy rollouts' loop breaker keys
+        #: poses by it (crm_agent.loop_breaker)
+        self.extent = None
         self._prior_cache: PriorCache | None = None
         self._bounds_t: tuple[torch.Tensor, torch.Tensor] | None = None
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from crm_agent.crm import crm_from_rows
 from crm_agent.lookahead import symbol_of_table
-from crm_agent.loop_breaker import LoopBreaker, greedy_actions
+from crm_agent.loop_breaker import for_learner as loop_breaker_for, greedy_actions
 from crm_agent.realtime_learning import EpisodeSchedule
 from sapientino_contract.dfa_step import DfaStep
 from sapientino_contract.features import pose_from_features
@@ -242,8 +242,7 @@ class LockstepAgent:
         self.task_tables = task_tables
         self._table_symbols: dict[bytes, int | None] = {}   # _learn_map's lookups
         # greedy episodes do not repeat an action from a state (crm_agent.loop_breaker)
-        self.loops = (LoopBreaker(learner.n_actions)
-                      if getattr(learner.config, 'break_loops', False) else None)
+        self.loops = loop_breaker_for(learner, extent)
 
     # -- the episode schedule (crm_agent.realtime_learning.EpisodeSchedule) -------------------
 

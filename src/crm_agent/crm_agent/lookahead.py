@@ -280,6 +280,7 @@ def attach_lookahead(learner, model: MapModel | None, task, extent: Extent, dyn=
     (``learner.shield``, crm_agent.shield) and the value prior ``config.map_prior`` asks for
     (``learner.prior``, crm_agent.map_prior)."""
     config = learner.config
+    learner.extent = extent      # the loop breaker's poses (crm_agent.loop_breaker)
     if config.lookahead <= 0 or model is None:
         learner.lookahead = None
     else:
