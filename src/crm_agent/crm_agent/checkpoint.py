@@ -137,6 +137,7 @@ def load_checkpoint(path: str | Path, device: str | torch.device = 'cpu',
                      if 'map_model' in payload else None)
         dynamics = (Dynamics.from_dict(json.loads(payload['dynamics']))
                     if 'dynamics' in payload else DEFAULT_DYNAMICS)
+        learner.extent = extent      # the loop breaker's poses, with or without a map model
         if map_model is not None and (learner.config.lookahead > 0
                                       or learner.config.map_prior > 0):
             attach_lookahead(learner, map_model, Task.from_description(description), extent,

@@ -642,6 +642,7 @@ def train_offline(options: OfflineOptions, config: DQNConfig | None = None) -> O
     if options.evaluate and grid is None:
         say('  note: no map to evaluate on (no map topics in the bag and no --map)')
     map_model = None
+    learner.extent = dataset.extent      # the loop breaker's poses (crm_agent.loop_breaker)
     if map_grid is not None:
         map_model = MapModel.from_grid(map_grid, task)
         if attach_lookahead(learner, map_model, task, dataset.extent, dynamics) is not None:
