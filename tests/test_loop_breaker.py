@@ -152,3 +152,16 @@ def test_rollouts_key_poses_by_the_map_the_lookahead_knows():
     assert DQNConfig.from_stored({}).loop_resolution == 0.0
     with pytest.raises(ValueError, match='loop_resolution'):
         DQNConfig(loop_resolution=-1.0).validate()
+
+
+def test_a_loaded_checkpoint_keys_poses_with_or_without_a_map_model(tmp_path):
+    """``agent_node mode:=eval`` and the offline tools act from a loaded checkpoint: its
+    rollouts key poses by the stored extent even where no map model was stored."""
+    from crm_agent.checkpoint import load_checkpoint, save_checkpoint
+    task = Task.from_task_string('blue')
+    learner = spinning_learner(DQNConfig(hidden=4, lookahead=0, map_prior=0.0))
+    path = save_checkpoint(tmp_path / 'c.pt', learner, task.to_description(), Extent(4, 3, 0.4))
+    loaded = load_checkpoint(path)
+    breaker = rollout_policy(loaded.learner).breaker
+    assert breaker.resolution == 0.25
+    assert (breaker.extent.width, breaker.extent.height) == (4, 3)
