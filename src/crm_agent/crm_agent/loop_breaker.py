@@ -69,19 +69,27 @@ class LoopBreaker:
                          np.round(theta) % 360, np.round(v * 100), u], axis=1)
         return [row.tobytes() for row in pose.astype(np.int64)]
 
+    def _keys(self, robots: Sequence[Hashable], obs: np.ndarray, dfa_state: np.ndarray
+              ) -> tuple[list[bytes], list[bytes] | None]:
+        """Each robot's exact-state key and pose key (None without a resolution)."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(len(robots), -1)
+        u = np.asarray(dfa_state).reshape(-1)
+        return [self._key(obs[i], u[i]) for i in range(len(robots))], self._pose_keys(obs, u)
+
     def allowed(self, robots: Sequence[Hashable], obs: np.ndarray, dfa_state: np.ndarray
                 ) -> np.ndarray | None:
         """bool ``[B, n_actions]``: the actions not yet taken from each robot's state (all,
         for a state not met before or one every action was taken from), and among them those
         not taken on an earlier entry into the pose it has just re-entered (where that leaves
         any); None when no robot is restricted."""
-        obs = np.asarray(obs, dtype=np.float32).reshape(len(robots), -1)
-        u = np.asarray(dfa_state).reshape(-1)
-        poses = self._pose_keys(obs, u)
+        return self._allowed(robots, *self._keys(robots, obs, dfa_state))
+
+    def _allowed(self, robots: Sequence[Hashable], keys: list[bytes],
+                 poses: list[bytes] | None) -> np.ndarray | None:
         out = None
         for i, robot in enumerate(robots):
             mask = None
-            tried = self._tried.get(robot, {}).get(self._key(obs[i], u[i]))
+            tried = self._tried.get(robot, {}).get(keys[i])
             if tried is not None and not tried.all():
                 mask = ~tried
             if poses is not None and poses[i] != self._pose.get(robot):
@@ -107,13 +115,13 @@ class LoopBreaker:
     def record(self, robots: Sequence[Hashable], obs: np.ndarray, dfa_state: np.ndarray,
                actions: np.ndarray) -> None:
         """The actions the robots took from these states."""
-        obs = np.asarray(obs, dtype=np.float32).reshape(len(robots), -1)
-        u = np.asarray(dfa_state).reshape(-1)
-        poses = self._pose_keys(obs, u)
+        self._record(robots, *self._keys(robots, obs, dfa_state), actions)
+
+    def _record(self, robots: Sequence[Hashable], keys: list[bytes], poses: list[bytes] | None,
+                actions: np.ndarray) -> None:
         for i, robot in enumerate(robots):
             action = int(actions[i])
-            self._take(self._tried.setdefault(robot, {}), self._key(obs[i], u[i]), action,
-                       self.n_actions)
+            self._take(self._tried.setdefault(robot, {}), keys[i], action, self.n_actions)
             if poses is not None and poses[i] != self._pose.get(robot):
                 self._take(self._entered.setdefault(robot, {}), poses[i], action,
                            self.n_actions)
@@ -122,12 +130,14 @@ class LoopBreaker:
     def act(self, choose, robots: Sequence[Hashable], obs: np.ndarray,
             dfa_state: np.ndarray) -> np.ndarray:
         """``choose(obs, u, allowed)`` -> actions (e.g. ``Learner.act(..., greedy=True,
-        allowed=...)``), restricted to the actions not yet taken; records what was taken."""
-        allowed = self.allowed(robots, obs, dfa_state)
+        allowed=...)``), restricted to the actions not yet taken; records what was taken.
+        The robots' keys are computed once for both."""
+        keys = self._keys(robots, obs, dfa_state)
+        allowed = self._allowed(robots, *keys)
         actions = np.asarray(choose(obs, dfa_state, allowed), dtype=np.int64)
         if allowed is not None:
             self.broken += int(np.count_nonzero(allowed.sum(1) < self.n_actions))
-        self.record(robots, obs, dfa_state, actions)
+        self._record(robots, *keys, actions)
         return actions
 
 
