@@ -10,6 +10,7 @@ import math
 import signal
 import socket
 import subprocess
+import time
 from pathlib import Path
 
 from geometry_msgs.msg import Twist
@@ -66,6 +67,7 @@ def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
     g.spin_until(lambda: all(g.node.count_subscribers(t) >= 2 for t in ('odom', 'cmd_vel'))
                  and g.node.count_subscribers('dfa/state') >= 2, timeout=40.0,
                  what='the viewer subscribing for the client')
+    g.wait_matched(cmd, 2, timeout=40.0)    # this test's cmd_vel reaches the sim and the viewer
     sent = []
     for i in range(6):
         msg = Twist()
@@ -74,10 +76,23 @@ def test_foxglove_client_decodes_what_the_nodes_published(ros_graph):
         cmd.publish(msg)
         sent.append((msg.linear.x, msg.angular.z))
         g.spin_until(lambda: len(odom) >= i + 1, what=f'odometry of step {i + 1}')
-    # dfa/state is latched and published when the state changes and at every reset: two
-    # resets give the client its three messages (the latched one and two more).
-    for _ in range(2):
+    # dfa/state is latched and published at every reset. That this node sees the viewer's
+    # reader does not mean the monitor's writer matched it yet (each process discovers on its
+    # own): a reset published before that match reaches the viewer only as the latched sample.
+    # So reset until the client has its three messages, each reset waiting for one more.
+    def client_states() -> int:
+        return sum(1 for e in events(client.log_path)
+                   if e['event'] == 'message' and e['topic'] == '/dfa/state')
+
+    for _ in range(10):
+        if client.popen.poll() is not None:
+            break
+        before = client_states()
         assert g.call(reset, Trigger.Request()).success
+        deadline = time.monotonic() + 5.0
+        g.spin_until(lambda: client.popen.poll() is not None or client_states() > before
+                     or time.monotonic() > deadline, timeout=40.0,
+                     what='the Foxglove client receiving dfa/state')
     g.spin_until(lambda: client.popen.poll() is not None, timeout=40.0,
                  what='the Foxglove client receiving 3 messages of each topic')
     assert client.popen.returncode == 0, client.log_path.read_text()[-3000:]
