@@ -28,6 +28,8 @@ import json
 import sys
 from pathlib import Path
 
+import torch
+
 from automaton_monitor.task import Task
 from crm_agent.checkpoint import load_checkpoint
 from crm_agent.lookahead import attach_lookahead
@@ -70,7 +72,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--suite-dir', default=str(ROOT / 'bench' / 'generated_suite'))
     parser.add_argument('--table', action='store_true',
                         help='end with a markdown table of every checkpoint and setting')
+    parser.add_argument('--threads', type=int, default=1,
+                        help='torch (and numpy BLAS) CPU threads; default 1, as train_headless '
+                             'and bench.py train and evaluate: another count sums the network\'s '
+                             'products in another order, which can flip a greedy choice between '
+                             'near-equal Q-values and so the outcome of a start')
     args = parser.parse_args(argv)
+    torch.set_num_threads(max(1, args.threads))   # before a learner is built: it sets BLAS's
     rows = []
     for path in map(Path, args.checkpoints):
         grid = load_map(map_of(path, Path(args.suite_dir)))

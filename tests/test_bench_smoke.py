@@ -259,7 +259,16 @@ def test_lookahead_probe_at_horizon_0_is_the_plain_greedy_evaluation(tmp_path, c
     assert json.loads(capsys.readouterr().out.splitlines()[0])['model'] == 'true map'
 
 
-def test_shield_eval_table_has_every_setting_of_every_checkpoint(tmp_path, capsys):
+@pytest.fixture
+def torch_threads():
+    """Restores torch's thread count after a test that sets it."""
+    import torch
+    threads = torch.get_num_threads()
+    yield torch
+    torch.set_num_threads(threads)
+
+
+def test_shield_eval_table_has_every_setting_of_every_checkpoint(tmp_path, capsys, torch_threads):
     import shield_eval
     from automaton_monitor.task import Task
     from crm_agent.checkpoint import load_checkpoint
@@ -270,15 +279,21 @@ def test_shield_eval_table_has_every_setting_of_every_checkpoint(tmp_path, capsy
     from sapientino_contract.maps import load_map
 
     out = tmp_path / 'bench_out'     # a bench.py folder: runs/<map>_<config>_s<seed>/
-    result = train(TrainerOptions(map='map1_easy', episodes=4, robots=4, max_episode_steps=60,
-                                  eval_every=0, eval_starts=2,
+    # The trainer's thread count (train_headless and bench.py train at 1) and the evaluation
+    # protocol shield_eval runs: 100 random starts, episodes of 500 steps.
+    torch = torch_threads
+    torch.set_num_threads(1)
+    result = train(TrainerOptions(map='map1_easy', episodes=4, robots=4, max_episode_steps=500,
+                                  eval_every=0, eval_starts=100,
                                   run_dir=str(out / 'runs' / 'map1_easy_crm_s0'), quiet=True,
                                   tensorboard=False),
                    DQNConfig(hidden=16, batch_size=16, learning_starts=20))
     (out / 'planner.json').write_text(json.dumps({'map1_easy@0.1': {'steps': 16}}))
+    torch.set_num_threads(2)        # what a fresh process has on this machine's two cores
     assert shield_eval.main([result.last_checkpoint, '--horizons', '3', '0',
                              '--break-loops', 'on', 'off', '--lookaheads', '0', '3',
                              '--margins', '0.02', '--table']) == 0
+    assert torch.get_num_threads() == 1
     text = capsys.readouterr().out
     rows = [json.loads(line) for line in text.splitlines() if line.startswith('{')]
     assert len(rows) == 8
@@ -291,6 +306,11 @@ def test_shield_eval_table_has_every_setting_of_every_checkpoint(tmp_path, capsy
                   (3, 'on', 3))
     assert (stored['success'], stored['fixed_start_length']) == (
         round(plain.success_rate, 3), plain.fixed_start_length)
+    # at the trainer's thread count, so its numbers are the trainer's final evaluation's
+    final = result.evaluations[-1]
+    assert (stored['success'], stored['fixed_start_length']) == (
+        round(final['success_rate'], 3), final['fixed_start_length'])
+    assert abs(stored['mean_length'] - final['mean_length']) <= 0.05 + 1e-9   # rounded to 0.1
     table = text[text.index('| run |'):].splitlines()
     assert len(table) == 3 and table[0].count('shield ') == 8
     cells = table[2].strip('| ').split(' | ')
