@@ -55,6 +55,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='per step, the stored experiences of its DFA state within TOL in '
                              'every feature (a checkpoint saved with --save-buffer)')
     args = parser.parse_args(argv)
+    import torch
+    # the trainer's one thread: at another count greedy choices between near-equal Q-values
+    # can flip (docs/experiments.md, 2026-12-24)
+    torch.set_num_threads(1)
 
     checkpoint = load_checkpoint(args.checkpoint)
     stored = None

@@ -58,6 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--true-map', action='store_true',
                         help="look ahead through the map itself, not the checkpoint's model")
     args = parser.parse_args(argv)
+    import torch
+    # the trainer's one thread: at another count greedy choices between near-equal Q-values
+    # can flip (docs/experiments.md, 2026-12-24)
+    torch.set_num_threads(1)
     rows = [probe(p, args.map, args.horizon, args.margin, args.true_map)
             for p in args.checkpoints]
     for row in rows:

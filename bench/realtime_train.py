@@ -183,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--run-dir', default='')
     args = parser.parse_args(argv)
+    import torch
+    # the trainer's one thread: at another count greedy choices between near-equal Q-values
+    # can flip (docs/experiments.md, 2026-12-24)
+    torch.set_num_threads(1)
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix='realtime_train_'))
     result = run(args.map, args.episodes, args.rate, args.time_scale, args.control_period,
                  args.max_episode_steps, args.wall_limit, run_dir, args.checkpoint,
