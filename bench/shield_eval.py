@@ -14,6 +14,10 @@ learner (its map model as trained) and runs the evaluation protocol
 success, failure-state entries, mean length. Separates what the shield and the loop breaker
 (crm_agent.loop_breaker) do when acting from what they did to training.
 
+``--values`` (a diagnostic) values states by the map prior alone, or by the prior at the
+lookahead's leaves only, instead of by the policy network with the prior: what acting on the
+agent's map model alone would do, against what the network adds.
+
 ``--table`` adds a markdown table at the end: a row per checkpoint, a column per setting, each
 cell ``success % / failure-state entries / fixed-start length`` with the length as a multiple
 of the planner's optimum where the run's benchmark folder has it (``planner.json`` beside
@@ -28,6 +32,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from automaton_monitor.task import Task
@@ -69,6 +74,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--loop-resolutions', type=float, nargs='+', default=None,
                         help='loop breaker pose resolutions (cells; 0 = exact states only) to '
                              'act with (default: the stored one)')
+    parser.add_argument('--values', nargs='+', choices=VALUES, default=['network'],
+                        help='what greedy acting values states by: the policy network with the '
+                             'map prior (network, as trained), the map prior alone (prior: '
+                             'every action of a state ties, so the lookahead over the map model '
+                             'decides: planning on what the agent knows of the map), or the '
+                             'network for the lookahead\'s first actions and the prior alone at '
+                             'its leaves (prior-leaves); a diagnostic of what the network adds')
     parser.add_argument('--suite-dir', default=str(ROOT / 'bench' / 'generated_suite'))
     parser.add_argument('--table', action='store_true',
                         help='end with a markdown table of every checkpoint and setting')
@@ -82,9 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for path in map(Path, args.checkpoints):
         grid = load_map(map_of(path, Path(args.suite_dir)))
-        for horizon, breaker, ahead, margin, resolution in itertools.product(
+        for horizon, breaker, ahead, margin, resolution, values in itertools.product(
                 args.horizons, args.break_loops, args.lookaheads or [None],
-                args.margins or [None], args.loop_resolutions or [None]):
+                args.margins or [None], args.loop_resolutions or [None], args.values):
             loaded = load_checkpoint(path)
             learner = loaded.learner
             trained_with = learner.config.shield
@@ -99,13 +111,14 @@ def main(argv: list[str] | None = None) -> int:
             learner.config.break_loops = breaker == 'on'
             attach_lookahead(learner, loaded.map_model, task, loaded.extent,
                              Dynamics(v_max=loaded.extent.v_max))
+            value_by(learner, values)
             result = evaluate(rollout_policy(learner), grid, task,
                               Dynamics(v_max=loaded.extent.v_max))
             row = {'checkpoint': str(path), 'trained_with_shield': trained_with,
                    'shield': horizon, 'break_loops': breaker,
                    'lookahead': learner.config.lookahead,
                    'margin': learner.config.lookahead_margin,
-                   'loop_resolution': learner.config.loop_resolution,
+                   'loop_resolution': learner.config.loop_resolution, 'values': values,
                    'success': round(result.success_rate, 3),
                    'failures': result.failures,
                    'mean_length': round(result.mean_length, 1),
@@ -116,6 +129,40 @@ def main(argv: list[str] | None = None) -> int:
     if args.table:
         print('\n' + table(rows))
     return 0
+
+
+VALUES = ('network', 'prior', 'prior-leaves')
+
+
+def value_by(learner, values: str) -> None:
+    """Make ``learner``'s greedy acting value states by ``values`` (see ``--values``)."""
+    if values == 'network':
+        return
+    if learner.prior is None:
+        raise SystemExit(f'--values {values}: the checkpoint has no map prior (map_prior 0 or '
+                         f'no map model)')
+    network = learner.policy_values
+    n_actions = learner.n_actions
+
+    def prior(obs, dfa_state):    # [B, n_actions]: the state's prior value for every action
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, learner.q_net.obs_dim)
+        return np.repeat(learner.prior.values(obs, dfa_state)[:, None], n_actions, axis=1)
+
+    if values == 'prior':
+        learner.policy_values = prior
+        return
+    lookahead = learner.lookahead
+    if lookahead is None:
+        raise SystemExit('--values prior-leaves needs a lookahead (lookahead > 0)')
+    plain = lookahead.actions
+
+    def actions(_values, obs, dfa_state, safe=None):
+        # Lookahead.actions values the robots' own states first (the trust region of first
+        # actions), then the leaves: the network for the first call, the prior for the second.
+        calls = iter((network, prior))
+        return plain(lambda o, u: next(calls)(o, u), obs, dfa_state, safe)
+
+    lookahead.actions = actions
 
 
 def planner_optimum(checkpoint: Path) -> int | None:
@@ -135,13 +182,14 @@ def table(rows: list[dict]) -> str:
     """Markdown: a row per checkpoint, a column per (shield, loop breaker, lookahead, margin)."""
     def setting(row):
         return (row['shield'], row['break_loops'], row['lookahead'], row['margin'],
-                row['loop_resolution'])
+                row['loop_resolution'], row.get('values', 'network'))
 
     settings = list(dict.fromkeys(setting(r) for r in rows))
     checkpoints = list(dict.fromkeys(r['checkpoint'] for r in rows))
     cells = {(r['checkpoint'], setting(r)): r for r in rows}
     head = ['run'] + [f'shield {h}, loop breaker {b} ({r}), lookahead {a} ({m})'
-                      for h, b, a, m, r in settings]
+                      + ('' if v == 'network' else f', values: {v}')
+                      for h, b, a, m, r, v in settings]
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for checkpoint in checkpoints:
         optimum = planner_optimum(Path(checkpoint))

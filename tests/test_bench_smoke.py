@@ -356,3 +356,53 @@ def test_bench_runs_the_generated_suite(tmp_path):
     entry = next(e for e in suite['maps'] if e['name'] == 'gen03_9x5_never3')
     planner = json.loads((out / 'planner.json').read_text())
     assert planner['gen03_9x5_never3@0.1']['steps'] == entry['planner_steps']
+
+
+def test_shield_eval_values_by_the_prior_alone_whatever_the_network(tmp_path, capsys,
+                                                                   torch_threads):
+    """``--values prior``: the evaluation is the map model's plan, the same with any weights."""
+    import shield_eval
+    from automaton_monitor.task import Task
+    from crm_agent.checkpoint import load_checkpoint
+    from crm_agent.dqn import DQNConfig
+    from crm_agent.loop_breaker import rollout_policy
+    from sapientino_train.evaluation import evaluate
+    from sapientino_train.headless_trainer import TrainerOptions, train
+    from sapientino_contract.maps import load_map
+
+    torch = torch_threads
+    torch.set_num_threads(1)
+    out = tmp_path / 'bench_out'
+    result = train(TrainerOptions(map='map2_easy', episodes=4, robots=4, max_episode_steps=100,
+                                  eval_every=0, eval_starts=2,
+                                  run_dir=str(out / 'runs' / 'map2_easy_crm_s0'), quiet=True,
+                                  tensorboard=False),
+                   DQNConfig(hidden=16, batch_size=16, learning_starts=20))
+    assert shield_eval.main([result.last_checkpoint, '--horizons', '3',
+                             '--values', 'prior', 'prior-leaves']) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()
+            if line.startswith('{')]
+    assert [r['values'] for r in rows] == ['prior', 'prior-leaves']
+
+    # the same checkpoint with other weights: the prior alone acts the same
+    loaded = load_checkpoint(result.last_checkpoint)
+    learner = loaded.learner
+    with torch.no_grad():
+        for net in (learner.q_net, learner.policy_net):
+            for parameter in net.parameters():
+                parameter.normal_()
+    if learner._policy_views is not None:     # the numpy copy greedy acting reads
+        from crm_agent.network import flatten_parameters
+        learner._policy_flat, learner._policy_views = flatten_parameters(learner.policy_net)
+    obs = np.zeros((3, learner.q_net.obs_dim), dtype=np.float32)
+    before = learner.policy_values(obs, np.zeros(3, dtype=np.int64))
+    shield_eval.value_by(learner, 'prior')
+    values = learner.policy_values(obs, np.zeros(3, dtype=np.int64))
+    assert np.all(values == values[:, :1])            # every action of a state ties
+    assert not np.allclose(values, before)
+    task = Task.from_description(loaded.dfa_description)
+    again = evaluate(rollout_policy(learner), load_map('map2_easy'), task)
+    prior_row = rows[0]
+    assert (prior_row['success'], prior_row['fixed_start_length']) == (
+        round(again.success_rate, 3), again.fixed_start_length)
+    assert abs(prior_row['mean_length'] - again.mean_length) <= 0.05 + 1e-9
