@@ -200,6 +200,20 @@ def test_a_run_sh_recording_replays_to_the_same_dfa_states(ros_graph, run_sh_bag
     assert [n for n, _, _, _ in episodes] == [1, 2]
 
 
+def test_a_run_sh_bag_holds_every_step_of_the_run_from_the_first(run_sh_bag):
+    """The agent starts stepping only once the recorder has the step topics: every step of
+    episodes.csv has its cmd_vel and dfa/step in the bag (a short run once ended before the
+    recorder had found cmd_vel)."""
+    import csv
+    run_dir = run_sh_bag.parent.parent / 'run'
+    with open(run_dir / 'episodes.csv', newline='') as f:
+        steps = sum(int(row['length']) for row in csv.DictReader(f))
+    counts = BagReader(run_sh_bag).summaries[0].topics
+    assert steps > 0
+    for topic in ('/cmd_vel', '/odom', '/dfa/step'):
+        assert topic in counts and counts[topic].message_count >= steps, (topic, steps)
+
+
 def test_the_sample_recording_replays_to_the_same_dfa_states(ros_graph):
     episodes = replay_into_fresh_monitor(ros_graph, SAMPLE, TASK)
     assert len(episodes) >= 2

@@ -51,3 +51,23 @@ def test_a_published_map_is_waited_for_until_it_is_seen():
                           lambda topic: publishers(topic, 0)) == ['topic robot1/map']
     assert missing_inputs(['robot1'], True, 'auto', c, {}, True,
                           lambda topic: publishers(topic, 0)) == []
+
+
+def test_a_recorder_to_wait_for_must_be_on_every_step_topic_of_every_robot():
+    c = clients({'robot1', 'robot2'}, {'robot1', 'robot2'})
+    on = {'robot1/cmd_vel', 'robot1/odom', 'robot1/colour', 'robot1/dfa/step',
+          'robot1/dfa/reward', 'robot2/odom'}
+
+    def subscriber_nodes(topic: str) -> set[str]:
+        return {'sim_node', 'recorder'} if topic in on else {'sim_node'}
+
+    missing = missing_inputs(['robot1', 'robot2'], True, 'auto', c, {}, False, no_publishers,
+                             'recorder', subscriber_nodes)
+    assert missing == [f'recorder recorder on robot2/{t}'
+                       for t in ('cmd_vel', 'colour', 'dfa/step', 'dfa/reward')]
+    on |= {f'robot2/{t}' for t in ('cmd_vel', 'colour', 'dfa/step', 'dfa/reward')}
+    assert missing_inputs(['robot1', 'robot2'], True, 'auto', c, {}, False, no_publishers,
+                          'recorder', subscriber_nodes) == []
+    # no recorder named: nothing to wait for
+    assert missing_inputs(['robot1', 'robot2'], True, 'auto', c, {}, False, no_publishers,
+                          '', lambda topic: set()) == []

@@ -165,7 +165,8 @@ class AgentNode(Node):
             return
         missing = missing_inputs(self.robot_names, self.o.lockstep, self.o.episode_reset,
                                  self.episode_clients, self.latest_dfa_state, inputs.map_seen,
-                                 self.count_publishers)
+                                 self.count_publishers, self.o.wait_for_recorder,
+                                 self.subscriber_nodes)
         if missing:
             self.get_logger().info(f'waiting for {", ".join(missing)}',
                                    throttle_duration_sec=WARN_PERIOD_S)
@@ -182,6 +183,10 @@ class AgentNode(Node):
         else:
             self.finished = self.driver.begin(self.latest_dfa_state) or self.finished
             self.control_timer = self.create_timer(self.o.control_period, self.on_control)
+
+    def subscriber_nodes(self, topic: str) -> set[str]:
+        """The names of the nodes with a subscription to ``topic``, as discovered."""
+        return {info.node_name for info in self.get_subscriptions_info_by_topic(topic)}
 
     def _build(self) -> None:
         inputs, log = self.inputs, self.get_logger()

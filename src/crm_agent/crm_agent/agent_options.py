@@ -93,6 +93,10 @@ class AgentOptions(RunOptions):
     q_values: bool = True
     """publish ns/agent/q_values: the Q-values of each state acted in and the action
     (computed only while the topic has a subscriber, e.g. the viewer)"""
+    wait_for_recorder: str = ''
+    """a recorder's node name (e.g. recorder): before the first step, wait until that node
+    subscribes to every robot's step topics, so that its bag holds the run from its first step
+    (./run.sh sets it when it records); empty: no recorder to wait for"""
     learn_fraction: float = 0.5
     """real-time training: share of the control period gradient steps may use after the
     command went out (0 < f <= 1; what does not fit is done in later periods)"""

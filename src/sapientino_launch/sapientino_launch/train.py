@@ -238,6 +238,10 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
         'seed': args.seed, 'crm': bool(args.crm), 'run_dir': str(layout.run_dir),
         'robots': [ns for ns in namespaces if ns] or [''],
     }
+    if layout.bag_dir is not None:
+        # the bag from the run's first step: the recorder must have found the step topics
+        agent['wait_for_recorder'] = 'recorder'
+
     agent.update(parse_agent_params(args.agent_param))
     if checkpoint is not None:
         agent.update(checkpoint=str(checkpoint), resume=True)
