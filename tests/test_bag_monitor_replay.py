@@ -14,6 +14,7 @@ before the index existed: the table comes from a scan) get the same check.
 
 from __future__ import annotations
 
+import csv
 import json
 import signal
 from pathlib import Path
@@ -204,7 +205,6 @@ def test_a_run_sh_bag_holds_every_step_of_the_run_from_the_first(run_sh_bag):
     """The agent starts stepping only once the recorder has the step topics: every step of
     episodes.csv has its cmd_vel and dfa/step in the bag (a short run once ended before the
     recorder had found cmd_vel)."""
-    import csv
     run_dir = run_sh_bag.parent.parent / 'run'
     with open(run_dir / 'episodes.csv', newline='') as f:
         steps = sum(int(row['length']) for row in csv.DictReader(f))

@@ -240,6 +240,7 @@ def start_graph(group: ProcessGroup, args: argparse.Namespace, task: str,
     }
     if layout.bag_dir is not None:
         # the bag from the run's first step: the recorder must have found the step topics
+        # ('recorder': RecorderNode's node name, in recorder_node and recorder_viewer_node)
         agent['wait_for_recorder'] = 'recorder'
 
     agent.update(parse_agent_params(args.agent_param))
