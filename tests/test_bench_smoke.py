@@ -3,6 +3,7 @@ baseline's DFA wrapper against the task it wraps."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -356,6 +357,27 @@ def test_bench_runs_the_generated_suite(tmp_path):
     entry = next(e for e in suite['maps'] if e['name'] == 'gen03_9x5_never3')
     planner = json.loads((out / 'planner.json').read_text())
     assert planner['gen03_9x5_never3@0.1']['steps'] == entry['planner_steps']
+    # bench/compare_runs.py on that folder against a copy whose run solved nothing and whose
+    # final policy entered a failure state from 2 starts: one row, before -> after, and counts
+    before = tmp_path / 'before'
+    shutil.copytree(out, before)
+    old = json.loads((before / 'runs' / 'gen03_9x5_never3_crm_s0.json').read_text())
+    old['solved_from_episode'] = None
+    old['evaluations'][-1]['failures'] = 2
+    (before / 'runs' / 'gen03_9x5_never3_crm_s0.json').write_text(json.dumps(old))
+    proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'compare_runs.py'), str(before),
+                           str(out)], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [line for line in proc.stdout.splitlines() if line.startswith('| gen03_9x5_never3 |')]
+    assert len(rows) == 1
+    cells = [cell.strip() for cell in rows[0].split('|')[1:-1]]
+    assert cells[1] == '0'
+    assert cells[2] == f'not solved -> **{record["solved_from_episode"] or "not solved"}**'
+    assert cells[6] == f'2 -> {record["evaluations"][-1]["failures"]}'
+    assert '- Solved: 0 -> ' in proc.stdout
+    assert 'of 1 failure-state runs' in proc.stdout
+    assert 'Final policies that entered a failure state: 1 -> ' in proc.stdout
 
 
 def test_shield_eval_values_by_the_prior_alone_whatever_the_network(tmp_path, capsys,
