@@ -23,8 +23,13 @@ def task():
     return Task.from_task_string(NEVER)
 
 
-def reference_values(grid, task, symbols, cell_discount):
-    """The cell plan's values one (state, cell) at a time, Gauss-Seidel sweeps to a fixpoint."""
+def reference_values(grid, task, symbols, gamma=GAMMA, v_max=EXTENT.v_max):
+    """The cell plan's values one (state, cell) at a time, Gauss-Seidel sweeps to a fixpoint:
+    staying put forever pays the living cost at every step; a cell move of k = 1 / v_max steps
+    pays it for k - 1 steps and then the entering step's reward."""
+    k = 1 / v_max
+    cell_discount = gamma ** k
+    stay = [task.reward[u, 0] / (1 - gamma) for u in range(task.n_states)]
     value = {}
     cells = [(c, r) for r in range(grid.rows) for c in range(grid.cols)
              if not grid.blocked_grid[r][c]]
@@ -32,7 +37,7 @@ def reference_values(grid, task, symbols, cell_discount):
         change = 0.0
         for u in range(task.n_states):
             for col, row in cells:
-                best = 0.0
+                best = stay[u]
                 for dc, dr in ((1, 0), (-1, 0), (0, 1), (0, -1)):
                     c2, r2 = col + dc, row + dr
                     if (c2, r2) not in cells:
@@ -40,9 +45,11 @@ def reference_values(grid, task, symbols, cell_discount):
                     sym = symbols[r2][c2]
                     u2 = int(task.next_state[u, sym])
                     go_on = not task.terminal[u, sym]
-                    best = max(best, task.reward[u, sym]
-                               + cell_discount * go_on * value.get((u2, c2, r2), 0.0))
-                change = max(change, abs(best - value.get((u, col, row), 0.0)))
+                    entry = (task.reward[u, 0] * (1 - gamma ** (k - 1)) / (1 - gamma)
+                             + gamma ** (k - 1) * task.reward[u, sym])
+                    best = max(best, entry
+                               + cell_discount * go_on * value.get((u2, c2, r2), stay[u2]))
+                change = max(change, abs(best - value.get((u, col, row), stay[u])))
                 value[(u, col, row)] = best
         if change < 1e-12:
             return value
@@ -52,24 +59,46 @@ def reference_values(grid, task, symbols, cell_discount):
 def test_the_prior_is_the_cell_plan_of_the_colours_seen(task):
     model = MapModel.from_grid(MAP)
     prior = MapPrior(model, task.next_state, task.reward, task.terminal, EXTENT, GAMMA, 0.5)
-    assert not prior.table().any()            # nothing seen: no colour, no value
+    stay = 0.5 * task.reward[:, 0] / (1 - GAMMA)
+    # nothing seen: no colour, only the value of staying, the same in every cell
+    np.testing.assert_allclose(prior.table(), np.broadcast_to(
+        stay[:, None, None], prior.table().shape), rtol=1e-6)
     truth = MapModel.from_grid(MAP, task)
     model.symbols[...] = np.maximum(truth.symbols, 0)
     model.version += 1
     table = prior.table()
     cell_discount = GAMMA ** (1 / EXTENT.v_max)
-    want = reference_values(MAP, task, model.symbols, cell_discount)
+    want = reference_values(MAP, task, model.symbols)
     for (u, col, row), v in want.items():
         assert table[u, row, col] == pytest.approx(0.5 * v, abs=1e-5), (u, col, row)
-    assert (table[:, MAP.blocked_grid] == 0).all()
+    np.testing.assert_allclose(table[:, MAP.blocked_grid],
+                               np.repeat(stay[:, None], MAP.blocked_grid.sum(), 1), rtol=1e-6)
     # From the start state the value falls with the walking distance to blue around the
     # yellow row (the direct way down is a failure state)...
     u0 = task.initial
     assert table[u0, 1, 8] > table[u0, 1, 7] > table[u0, 1, 6]
     assert table[u0, 3, 4] < table[u0, 3, 7]
     # ... and entering yellow earns nothing: above it, the best move is along the row.
+    k = 1 / EXTENT.v_max
+    move = task.reward[u0, 0] * (1 - GAMMA ** (k - 1)) / (1 - GAMMA) + GAMMA ** (k - 1) * \
+        task.reward[u0, 0]
     assert table[u0, 1, 5] == pytest.approx(
-        cell_discount * table[u0, 1, 6] + 0.5 * task.reward[u0, 0], abs=1e-5)
+        cell_discount * table[u0, 1, 6] + 0.5 * move, abs=1e-5)
+
+
+def test_a_far_colour_still_guides_where_every_path_costs_more_than_it_pays():
+    """A corridor of 40 cells with blue at its end: the value rises towards blue all along
+    it, not only within the ten-odd cells from which blue pays more than the steps cost
+    (valuing staying at 0 left the rest flat at 0: docs/experiments.md, 2026-12-24)."""
+    corridor = parse_map('|' + ' ' * 40 + '|\n|' + ' ' * 39 + 'b|\n|' + ' ' * 40 + '|\n')
+    task = Task.from_task_string('blue')
+    model = MapModel.from_grid(corridor, task)
+    prior = MapPrior(model, task.next_state, task.reward, task.terminal,
+                     Extent(corridor.cols, corridor.rows), GAMMA)
+    row = prior.table()[task.initial, 1, :39]
+    assert task.reward[task.initial, 0] < 0          # the task charges every step
+    assert (np.diff(row) > 0).all()
+    assert row[0] < 0 < row[-1]
 
 
 def test_it_is_solved_again_only_when_a_colour_is_seen(task):
@@ -83,7 +112,15 @@ def test_it_is_solved_again_only_when_a_colour_is_seen(task):
     blue = task.symbol_index('blue')
     model.observe(np.array([8.0]), np.array([1.0]), np.array([8.0]), np.array([2.0]), blue)
     table = prior.table()
-    assert prior.recomputed == 2 and table[task.initial, 1, 8] > 0
+    stay = task.reward[task.initial, 0] / (1 - GAMMA)
+    # Blue seen, red not: the task pays only at the goal (its DFA shaping is potential-based),
+    # so reaching blue and stopping there is worth what staying is.
+    assert prior.recomputed == 2
+    assert table[task.initial, 1, 8] == pytest.approx(stay, abs=1e-4)
+    red = task.symbol_index('red')
+    model.observe(np.array([0.0]), np.array([0.0]), np.array([0.0]), np.array([1.0]), red)
+    table = prior.table()
+    assert prior.recomputed == 3 and table[task.initial, 1, 8] > stay + 0.1
 
 
 def test_the_learner_adds_it_to_every_q_value_and_a_checkpoint_keeps_it(task, tmp_path):

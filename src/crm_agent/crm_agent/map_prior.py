@@ -7,12 +7,24 @@ dithers at rest, LEFT/RIGHT alternating with Q-values within a few hundredths). 
 already knows gives a first guess of those values: the walls, the cells where it has seen a
 colour (the lookahead's :class:`~crm_agent.lookahead.MapModel`) and the task's tables.
 
-:class:`MapPrior` solves the task on the cell graph by value iteration: from DFA state ``u`` in
-cell ``c`` a move to a free 4-neighbour ``c'`` pays the task's ``reward[u, symbol(c')]``, goes to
-``next_state[u, symbol(c')]`` and ends there when that is terminal; staying put is worth 0; a
-cell move is discounted by ``gamma ** (1 / v_max)`` (the top speed is ``v_max`` cells per step,
-so no robot gets there sooner). A cell no robot has entered counts as no event, so colours never
-seen add nothing and the prior is 0 until the goal's colour has been seen. ``prior(obs, u)`` is
+:class:`MapPrior` solves the task on the cell graph by value iteration, with the robot's own
+time: a cell move takes ``k = 1 / v_max`` steps at top speed (no robot gets there sooner). From
+DFA state ``u`` in cell ``c`` a move to a free 4-neighbour ``c'`` pays the task's living cost
+``reward[u, no event]`` for its first ``k - 1`` steps and then ``reward[u, symbol(c')]`` for
+the step that enters ``c'`` (discounted by ``gamma`` per step), goes to
+``next_state[u, symbol(c')]`` and ends there when that is terminal; the rest is discounted by
+``gamma ** k``. Staying put forever pays the living cost at every step,
+``reward[u, no event] / (1 - gamma)`` (0 in a task without one), and so does wandering: a cell
+no robot has entered counts as no event, so colours never seen add nothing and, until the
+goal's colour has been seen, the prior is the value of staying, the same in every cell.
+
+Why not value staying at 0 and a move at one step's reward (the first version): with a living
+cost, a colour some ten cells away is then worth less than 0 on the generated maps, staying
+beats every path, and the prior was flat (no guidance, for the greedy plan and for training)
+wherever the next colour was far (docs/experiments.md, 2026-12-24, "planning on the map model
+alone"). Counted in steps, a path is worth ``stay + gamma ** t * (what it earns - stay)``
+after ``t`` steps: it beats staying whenever it earns more than staying, however far it goes.
+``prior(obs, u)`` is
 ``weight`` times the value of arriving in the cells around the position (the step's event and
 ``V`` after it, :meth:`MapPrior.arrival`), interpolated bilinearly between cell centres.
 
@@ -52,7 +64,15 @@ class MapPrior:
         self.next_state, self.reward, self.terminal = task_tables(next_state, reward, terminal)
         self.extent = extent
         self.weight = float(weight)
-        self.cell_discount = float(gamma) ** (1.0 / extent.v_max)
+        gamma = float(gamma)
+        steps = 1.0 / extent.v_max                # the steps of a cell move at top speed
+        self.cell_discount = gamma ** steps
+        living = self.reward[:, NO_EVENT]         # what a step without an event pays, per state
+        # staying put forever; and a cell move: the living cost of its first steps, then the
+        # reward of the step that enters the cell (its event's), discounted over those steps
+        self.stay = living / (1.0 - gamma)
+        self.move_cost = living * (1.0 - gamma ** (steps - 1.0)) / (1.0 - gamma)
+        self.entry_discount = gamma ** (steps - 1.0)
         self._version = -1
         self._codes: np.ndarray | None = None
         self._table: np.ndarray | None = None     # float32 [n_states, rows, cols]
@@ -74,7 +94,8 @@ class MapPrior:
 
     def solve(self, symbols: np.ndarray) -> np.ndarray:
         """V float64 ``[n_states, rows, cols]`` by value iteration on the cell graph (free cells;
-        walls 0), ``symbols`` the task symbol a step into each cell gives (0 = none)."""
+        walls the value of staying), ``symbols`` the task symbol a step into each cell gives
+        (0 = none)."""
         walls = self.model.walls
         rows, cols = walls.shape
         n_states = self.next_state.shape[0]
@@ -89,12 +110,15 @@ class MapPrior:
             ok = free[dst_r, dst_c]
             src_r, src_c, dst_r, dst_c = (a[ok] for a in (src_r, src_c, dst_r, dst_c))
             sym = symbols[dst_r, dst_c]
+            entry = (self.move_cost[:, None]
+                     + self.entry_discount * self.reward[:, sym])   # [n_states, k]
             moves.append((src_r, src_c, dst_r, dst_c, self.next_state[:, sym],
-                          self.reward[:, sym], ~self.terminal[:, sym]))
-        value = np.zeros((n_states, rows, cols))
+                          entry, ~self.terminal[:, sym]))
+        stay = np.broadcast_to(self.stay[:, None, None], (n_states, rows, cols))
+        value = stay.copy()
         g = self.cell_discount
         for _ in range(n_states * rows * cols + 1):
-            best = np.zeros_like(value)           # staying put: 0
+            best = stay.copy()                    # staying put, forever
             for src_r, src_c, dst_r, dst_c, u_next, r, go_on in moves:
                 q = r + g * go_on * value[u_next, dst_r[None], dst_c[None]]   # [n_states, k]
                 # each (row, column) appears once per move, so a fancy-index update is exact
