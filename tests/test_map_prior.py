@@ -101,6 +101,35 @@ def test_a_far_colour_still_guides_where_every_path_costs_more_than_it_pays():
     assert row[0] < 0 < row[-1]
 
 
+def test_the_first_rule_stays_for_checkpoints_made_with_it():
+    """``prior_living_cost=False`` (what a run stored before the field trained with): staying is
+    worth 0 and a cell move one step's reward, so a corridor twice as long as the one above is
+    flat at 0 far from blue (and so is a map with no colour seen); the learner builds its prior
+    with the rule its configuration names."""
+    corridor = parse_map('|' + ' ' * 80 + '|\n|' + ' ' * 79 + 'b|\n|' + ' ' * 80 + '|\n')
+    task = Task.from_task_string('blue')
+    model, extent = MapModel.from_grid(corridor, task), Extent(corridor.cols, corridor.rows)
+    first = MapPrior(model, task.next_state, task.reward, task.terminal, extent, GAMMA,
+                     living_cost=False)
+    row = first.table()[task.initial, 1, :79]
+    assert (row[:20] == 0).all() and row[-1] > 0
+    now = MapPrior(model, task.next_state, task.reward, task.terminal, extent, GAMMA)
+    assert (np.diff(now.table()[task.initial, 1, :79]) > 0).all()
+    unseen = MapModel.from_grid(corridor)
+    assert not MapPrior(unseen, task.next_state, task.reward, task.terminal, extent, GAMMA,
+                        living_cost=False).table().any()
+    assert DQNConfig.from_stored({'hidden': 8, 'map_prior': 1.0}).prior_living_cost is False
+    for config, rule in ((DQNConfig(hidden=8), True),
+                         (DQNConfig.from_stored({'hidden': 8, 'map_prior': 1.0}), False)):
+        learner = Learner(OBS_DIM, task.n_states, config, seed=0)
+        attach_lookahead(learner, model, task, extent)
+        assert learner.prior.living_cost is rule
+    # undiscounted, staying forever with a living cost is far below every path, and finite
+    flat = MapPrior(model, task.next_state, task.reward, task.terminal, extent, 1.0)
+    assert np.isfinite(flat.table()).all()
+    assert flat.stay[task.initial] < flat.table()[task.initial, 1, 0] < 0
+
+
 def test_it_is_solved_again_only_when_a_colour_is_seen(task):
     model = MapModel.from_grid(MAP)
     prior = MapPrior(model, task.next_state, task.reward, task.terminal, EXTENT, GAMMA)

@@ -125,12 +125,17 @@ class DQNConfig:
     task through the map model (walls, colours seen; crm_agent.map_prior): potential-based
     shaping, the optimal policy unchanged; 0 = off. Needs the walls (the map topic or a
     checkpoint's map model); without them the Q-values are the network's alone"""
+    prior_living_cost: bool = True
+    """the map prior values staying put (and wandering where no colour is known) at the task's
+    living cost of every step, and a cell move at the costs of its steps; False: staying at 0
+    and a cell move at one step's reward (the rule before 2026-12-24, which went flat wherever
+    the next colour was some ten cells away; what checkpoints made before then trained with)"""
 
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
     ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0, 'lookahead': 0,
                           'shield': 0, 'break_loops': False, 'map_prior': 0.0,
-                          'loop_resolution': 0.0}
+                          'loop_resolution': 0.0, 'prior_living_cost': False}
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad hyperparameter."""

@@ -55,8 +55,8 @@ class MapPrior:
     """
 
     def __init__(self, model: MapModel, next_state: np.ndarray, reward: np.ndarray,
-                 terminal: np.ndarray, extent: Extent, gamma: float, weight: float = 1.0
-                 ) -> None:
+                 terminal: np.ndarray, extent: Extent, gamma: float, weight: float = 1.0,
+                 living_cost: bool = True) -> None:
         if weight <= 0:
             raise ValueError(f'map prior weight must be > 0, got {weight}')
         check_extent(model, extent)
@@ -67,12 +67,17 @@ class MapPrior:
         gamma = float(gamma)
         steps = 1.0 / extent.v_max                # the steps of a cell move at top speed
         self.cell_discount = gamma ** steps
+        self.living_cost = bool(living_cost)
         living = self.reward[:, NO_EVENT]         # what a step without an event pays, per state
+        if not self.living_cost:                  # the first rule: staying 0, one step's reward
+            living, steps_before_entry = np.zeros_like(living), 0.0
+        else:
+            steps_before_entry = steps - 1.0
         # staying put forever; and a cell move: the living cost of its first steps, then the
         # reward of the step that enters the cell (its event's), discounted over those steps
-        self.stay = living / (1.0 - gamma)
-        self.move_cost = living * (1.0 - gamma ** (steps - 1.0)) / (1.0 - gamma)
-        self.entry_discount = gamma ** (steps - 1.0)
+        self.stay = living * _discounted_steps(gamma, np.inf)
+        self.move_cost = living * _discounted_steps(gamma, steps_before_entry)
+        self.entry_discount = gamma ** steps_before_entry
         self._version = -1
         self._codes: np.ndarray | None = None
         self._table: np.ndarray | None = None     # float32 [n_states, rows, cols]
@@ -179,10 +184,20 @@ class MapPrior:
             np.float32)
 
 
-def map_prior_for(model: MapModel | None, task, extent: Extent, gamma: float, weight: float
-                  ) -> MapPrior | None:
+def map_prior_for(model: MapModel | None, task, extent: Extent, gamma: float, weight: float,
+                  living_cost: bool = True) -> MapPrior | None:
     """The prior ``weight`` asks for (``task``: an ``automaton_monitor.task.Task``); None for
     weight 0 or no model."""
     if weight <= 0 or model is None:
         return None
-    return MapPrior(model, task.next_state, task.reward, task.terminal, extent, gamma, weight)
+    return MapPrior(model, task.next_state, task.reward, task.terminal, extent, gamma, weight,
+                    living_cost)
+
+
+def _discounted_steps(gamma: float, steps: float) -> float:
+    """``sum(gamma ** i for i < steps)`` for a real ``steps`` (inf: forever). Undiscounted
+    (``gamma`` 1), forever is a horizon of 1e6 steps: staying with a living cost is then far
+    below any path, and finite."""
+    if gamma >= 1.0:
+        return 1e6 if np.isinf(steps) else steps
+    return (1.0 - gamma ** steps) / (1.0 - gamma)
