@@ -214,6 +214,7 @@ def test_train_headless_on_a_users_map_with_the_prior(tmp_path):
     loaded = load_checkpoint(tmp_path / 'run' / 'checkpoints' / 'last.pt')
     learner, task = loaded.learner, Task.from_description(loaded.dfa_description)
     assert learner.config.map_prior == 1.0 and learner.prior is not None
+    assert learner.config.prior_living_cost and learner.prior.living_cost   # the default
     assert loaded.map_model.symbols[2, 5] == task.symbol_index('blue')
     # at rest in the top-left corner, next to blue, and between them (map coordinates)
     obs = map_state_features(np.array([0.0, 4.0, 2.0]), np.array([0.0, 2.0, 2.0]),
