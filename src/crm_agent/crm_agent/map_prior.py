@@ -18,7 +18,8 @@ the step that enters ``c'`` (discounted by ``gamma`` per step), goes to
 no robot has entered counts as no event, so colours never seen add nothing and, until the
 goal's colour has been seen, the prior is the value of staying, the same in every cell.
 
-Why not value staying at 0 and a move at one step's reward (the first version): with a living
+Why not value staying at 0 and a move at one step's reward (the first version, kept as
+``living_cost=False``, ``DQNConfig.prior_living_cost``, for runs made with it): with a living
 cost, a colour some ten cells away is then worth less than 0 on the generated maps, staying
 beats every path, and the prior was flat (no guidance, for the greedy plan and for training)
 wherever the next colour was far (docs/experiments.md, 2026-12-24, "planning on the map model
