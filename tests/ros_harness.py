@@ -91,7 +91,7 @@ class RosHarness:
     def wait_service(self, client, timeout: float = 60.0) -> None:
         self.spin_until(client.service_is_ready, timeout, f'service {client.srv_name}')
 
-    def call(self, client, request, timeout: float = 60.0):
+    def call(self, client, request, timeout: float = 60.0, resend_every: float | None = None):
         """Call a service and spin until its response arrives.
 
         Create ``client`` before starting the server's process. A server sends its response
@@ -99,12 +99,28 @@ class RosHarness:
         for that before it drops the response ("failed to send response (timeout)"); a client
         created just before the call can be ready on its side (the server's endpoints are old)
         while the server has not yet discovered it. Clients that exist when the server starts
-        are discovered with the rest of this process, seconds before any call.
+        are discovered with the rest of this process, seconds before any call -- usually: a
+        full CI run still lost the first response to a client made that way (replay's
+        is_paused, 2026-12-24).
+        ``resend_every`` (s): for a query without side effects, send the request again at that
+        interval until a response arrives (never for a call that changes the server's state).
         """
         self.wait_service(client, timeout)
-        future = client.call_async(request)
-        self.spin_until(future.done, timeout, f'response from {client.srv_name}')
-        return future.result()
+        deadline = time.monotonic() + timeout
+        futures = [client.call_async(request)]
+
+        def answered() -> bool:
+            return any(f.done() for f in futures)
+
+        while resend_every is not None and not answered() and time.monotonic() < deadline:
+            resend_at = min(time.monotonic() + resend_every, deadline)
+            self.spin_until(lambda: answered() or time.monotonic() >= resend_at, timeout,
+                            f'response from {client.srv_name}')
+            if not answered() and time.monotonic() < deadline:
+                futures.append(client.call_async(request))
+        self.spin_until(answered, max(deadline - time.monotonic(), 0.0),
+                        f'response from {client.srv_name}')
+        return next(f for f in futures if f.done()).result()
 
     def collect(self, msg_type, topic: str, qos=10) -> list:
         """Subscribe and collect every message on ``topic`` into a list (returned)."""

@@ -104,7 +104,7 @@ def test_replay_topic_selection_remap_and_bad_input(ros_graph, tmp_path):
     player = ros_graph.start_node('replay', 'sapientino_bag', 'replay', [
         str(tmp_path / 'bag'), '--topics', '/chatter', '--remap', '/chatter:=/renamed',
         '--rate', '4', '--wait-for-subscribers', '1', '--start-paused'])
-    assert ros_graph.call(is_paused, Trigger.Request()).success
+    assert ros_graph.call(is_paused, Trigger.Request(), resend_every=2.0).success
     assert not renamed
     assert ros_graph.call(toggle, Trigger.Request()).message == 'playing'
     ros_graph.spin_until(lambda: len(renamed) == 5, 30, '5 messages on /renamed')
