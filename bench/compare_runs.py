@@ -21,6 +21,8 @@ import json
 import sys
 from pathlib import Path
 
+from report import run_summary  # bench/ is a folder of scripts: run as one, it is on sys.path
+
 #: The fixed-start length target of the generated suite (issue 21), a multiple of the optimum.
 LENGTH_TARGET = 1.3
 
@@ -43,12 +45,14 @@ def load_optima(out: Path) -> dict[str, int]:
 
 
 def summary(run: dict, optimum: int | None) -> dict:
-    last = run['evaluations'][-1] if run['evaluations'] else {}
-    length = last.get('fixed_start_length') if last.get('fixed_start_success') else None
-    return {'solved': run.get('solved_from_episode'), 'first': run.get('first_solved_episode'),
+    """The row's numbers, by the benchmark's own reading of a run (:func:`report.run_summary`)
+    plus the final evaluation's count of failure-state entries."""
+    numbers = run_summary(run)
+    length = numbers['final_fixed_length']
+    return {'solved': numbers['solved_episode'], 'first': numbers['first_solved_episode'],
             'ratio': length / optimum if length is not None and optimum else None,
-            'success': last.get('success_rate'),
-            'failures': last.get('failures')}
+            'success': numbers['final_success'],
+            'failures': run['evaluations'][-1].get('failures') if run['evaluations'] else None}
 
 
 def fmt_episode(value) -> str:

@@ -362,7 +362,8 @@ def test_bench_runs_the_generated_suite(tmp_path):
     before = tmp_path / 'before'
     shutil.copytree(out, before)
     old = json.loads((before / 'runs' / 'gen03_9x5_never3_crm_s0.json').read_text())
-    old['solved_from_episode'] = None
+    for row in old['evaluations']:
+        row['solved'] = False
     old['evaluations'][-1]['failures'] = 2
     (before / 'runs' / 'gen03_9x5_never3_crm_s0.json').write_text(json.dumps(old))
     proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'compare_runs.py'), str(before),
