@@ -146,7 +146,9 @@ def value_by(learner, values: str) -> None:
 
     def prior(obs, dfa_state):    # [B, n_actions]: the state's prior value for every action
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, learner.q_net.obs_dim)
-        return np.repeat(learner.prior.values(obs, dfa_state)[:, None], n_actions, axis=1)
+        value = learner.prior.values(obs, dfa_state)
+        # a prior per action (crm_agent.action_prior) is [B, n_actions] already
+        return value if value.ndim == 2 else np.repeat(value[:, None], n_actions, axis=1)
 
     if values == 'prior':
         learner.policy_values = prior

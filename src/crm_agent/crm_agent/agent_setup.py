@@ -191,7 +191,8 @@ def attach_agent_lookahead(learner: Learner, options: AgentOptions, task: Task, 
     learner.lookahead = learner.shield = None
     # the value prior is part of the Q-values in every mode (the learner trained with it)
     learner.prior = map_prior_for(model, task, extent, learner.config.gamma,
-                                  learner.config.map_prior, learner.config.prior_living_cost)
+                                  learner.config.map_prior, learner.config.prior_living_cost,
+                                  learner.config.prior_actions, options.dynamics)
     if learner.config.map_prior > 0 and model is None:
         notes.append(('warning', f'map_prior {learner.config.map_prior} needs the walls (the '
                                  f'map topic) or a checkpoint with a map model; neither is '

@@ -130,6 +130,11 @@ class DQNConfig:
     living cost of every step, and a cell move at the costs of its steps; False: staying at 0
     and a cell move at one step's reward (the rule before 2026-12-24, which went flat wherever
     the next colour was some ten cells away; what checkpoints made before then trained with)"""
+    prior_actions: bool = False
+    """the map prior per action (crm_agent.action_prior): each action's step through the
+    contract's dynamics and the map model, its expected event's reward, then the state prior
+    where it lands; False: the state prior, the same for every action, so the network learns
+    every difference between actions"""
 
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
@@ -227,7 +232,7 @@ QValues = Callable[..., 'torch.Tensor | np.ndarray']
 
 @torch.no_grad()
 def td_target(online: QValues, target: QValues, batch: Batch | Transitions, config: DQNConfig,
-              bounds=None, prior_next=None):
+              bounds=None, prior_next=None, prior_here=None):
     """The (double-)DQN target ``[B]`` of ``batch``, without gradient.
 
     ``batch`` holds torch tensors (:class:`Batch`) or numpy arrays (:class:`Transitions`);
@@ -236,14 +241,22 @@ def td_target(online: QValues, target: QValues, batch: Batch | Transitions, conf
     ``config.bound_bootstrap`` the next state's value is clipped to its state's bounds.
     ``prior_next``: ``[B]``, the value prior of the next states (crm_agent.map_prior), added
     to ``online``'s and ``target``'s values there (the argmax is the same); the targets are then
-    those of the Q-values with the prior, ``network + prior``.
+    those of the Q-values with the prior, ``network + prior``. ``[B, n_actions]``: a prior per
+    action (crm_agent.action_prior), added before the argmax; ``prior_here``, of the same shape
+    for the batch's states, then enters advantage learning's gap (a per-state prior leaves the
+    gap unchanged and is not needed).
     """
     xp = torch if isinstance(batch.reward, torch.Tensor) else np
     rows = xp.arange(batch.action.shape[0], device=batch.action.device)
     next_target = target(batch.next_obs, batch.next_dfa_state)
+    per_action = prior_next is not None and prior_next.ndim == 2
+    if per_action:
+        next_target = next_target + prior_next
     chooser = online(batch.next_obs, batch.next_dfa_state) if config.double_dqn else next_target
+    if per_action and config.double_dqn:
+        chooser = chooser + prior_next
     next_value = next_target[rows, chooser.argmax(1)]
-    if prior_next is not None:
+    if prior_next is not None and not per_action:
         next_value = next_value + prior_next
     if bounds is not None and config.bound_bootstrap:
         low, high = bounds
@@ -254,6 +267,8 @@ def td_target(online: QValues, target: QValues, batch: Batch | Transitions, conf
     if config.advantage_learning:
         # Advantage learning: widen the action gap by alpha * (V(s) - Q(s, a)) of the target net.
         here = target(batch.obs, batch.dfa_state)
+        if prior_here is not None and prior_here.ndim == 2:
+            here = here + prior_here
         gap = here[rows, here.argmax(1)] - here[rows, batch.action]
         value = value - config.advantage_learning * gap
     if config.idle_penalty:
@@ -270,12 +285,14 @@ def update(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
            prior: tuple[torch.Tensor, torch.Tensor] | None = None) -> UpdateInfo:
     """One gradient step on ``batch`` (the target network is updated separately).
     ``prior``: the value prior ``[B]`` of the batch's states and next states
-    (crm_agent.map_prior); the network then learns ``Q - prior``."""
+    (crm_agent.map_prior), or ``[B, n_actions]`` each (crm_agent.action_prior); the network
+    then learns ``Q - prior``."""
     here, after = prior if prior is not None else (None, None)
-    target = td_target(q_net, target_net, batch, config, bounds, after)
+    target = td_target(q_net, target_net, batch, config, bounds, after, here)
     q_taken = q_net(batch.obs, batch.dfa_state).gather(1, batch.action[:, None]).squeeze(1)
     if here is not None:
-        q_taken = q_taken + here
+        q_taken = q_taken + (here.gather(1, batch.action[:, None]).squeeze(1)
+                             if here.ndim == 2 else here)
     loss = F.huber_loss(q_taken, target, delta=config.huber_delta)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()

@@ -82,18 +82,19 @@ class NumpyDQN:
                prior: tuple[np.ndarray, np.ndarray] | None = None) -> UpdateInfo:
         """One gradient step on a numpy batch, then the target update when it is due.
         ``prior``: the value prior ``[B]`` of the batch's states and next states
-        (crm_agent.map_prior); the network then learns ``Q - prior``."""
+        (crm_agent.map_prior), or ``[B, n_actions]`` each (crm_agent.action_prior); the
+        network then learns ``Q - prior``."""
         config = self.config
         size = batch.action.shape[0]
         rows = np.arange(size)
         here, after = prior if prior is not None else (None, None)
         target = td_target(lambda obs, u: numpy_forward(self.q, obs, u)[0],
                            lambda obs, u: numpy_forward(self.t, obs, u)[0], batch, config,
-                           self.bounds, after)
+                           self.bounds, after, here)
         q, cache = numpy_forward(self.q, batch.obs, batch.dfa_state)
         q_taken = q[rows, batch.action]
         if here is not None:
-            q_taken = q_taken + here
+            q_taken = q_taken + (here[rows, batch.action] if here.ndim == 2 else here)
         diff = q_taken - target
         delta = config.huber_delta
         abs_diff = np.abs(diff)

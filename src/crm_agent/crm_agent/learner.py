@@ -136,8 +136,10 @@ class Learner:
     def _with_prior(self, values: np.ndarray, obs, dfa_state) -> np.ndarray:
         if self.prior is None:
             return values
-        return values + self.prior.values(np.asarray(obs, dtype=np.float32).reshape(
-            -1, self.q_net.obs_dim), dfa_state)[:, None]
+        prior = self.prior.values(np.asarray(obs, dtype=np.float32).reshape(
+            -1, self.q_net.obs_dim), dfa_state)
+        # a state prior [B] is the same for every action; a prior per action is [B, A]
+        return values + (prior if prior.ndim == 2 else prior[:, None])
 
     def policy_values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
         """Q-values [B, n_actions] of the policy network, the one greedy actions follow."""

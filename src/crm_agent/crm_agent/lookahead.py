@@ -289,7 +289,7 @@ def attach_lookahead(learner, model: MapModel | None, task, extent: Extent, dyn=
                                       config.gamma, config.idle_penalty, dyn, learner.n_actions)
     from crm_agent.map_prior import map_prior_for   # it imports this module
     learner.prior = map_prior_for(model, task, extent, config.gamma, config.map_prior,
-                                  config.prior_living_cost)
+                                  config.prior_living_cost, config.prior_actions, dyn)
     learner.shield = None
     if config.shield > 0 and model is not None:
         from crm_agent.shield import Shield   # it imports this module

@@ -65,7 +65,7 @@ class MapPrior:
         self.next_state, self.reward, self.terminal = task_tables(next_state, reward, terminal)
         self.extent = extent
         self.weight = float(weight)
-        gamma = float(gamma)
+        gamma = self.gamma = float(gamma)
         steps = 1.0 / extent.v_max                # the steps of a cell move at top speed
         self.cell_discount = gamma ** steps
         self.living_cost = bool(living_cost)
@@ -186,13 +186,19 @@ class MapPrior:
 
 
 def map_prior_for(model: MapModel | None, task, extent: Extent, gamma: float, weight: float,
-                  living_cost: bool = True) -> MapPrior | None:
-    """The prior ``weight`` asks for (``task``: an ``automaton_monitor.task.Task``); None for
-    weight 0 or no model."""
+                  living_cost: bool = True, per_action: bool = False, dyn=None):
+    """The prior ``weight`` asks for (``task``: an ``automaton_monitor.task.Task``): a
+    :class:`MapPrior`, or with ``per_action`` a :class:`crm_agent.action_prior.ActionPrior`
+    over it stepping ``dyn`` (the contract's dynamics at the extent's top speed when None);
+    None for weight 0 or no model."""
     if weight <= 0 or model is None:
         return None
-    return MapPrior(model, task.next_state, task.reward, task.terminal, extent, gamma, weight,
-                    living_cost)
+    prior = MapPrior(model, task.next_state, task.reward, task.terminal, extent, gamma, weight,
+                     living_cost)
+    if per_action:
+        from crm_agent.action_prior import ActionPrior   # it imports this module
+        return ActionPrior(prior, dyn)
+    return prior
 
 
 def _discounted_steps(gamma: float, steps: float) -> float:

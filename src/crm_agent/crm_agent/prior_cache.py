@@ -18,24 +18,29 @@ from crm_agent.replay_buffer import ReplayBuffer, Transitions
 
 def batch_prior(prior, batch: Transitions) -> tuple[np.ndarray, np.ndarray]:
     """The prior of every row of ``batch``, computed now: ``(of obs, of next_obs)``, float32
-    ``[B]`` each (what :class:`PriorCache` keeps)."""
+    ``[B]`` each, or ``[B, n_actions]`` for a prior per action (what :class:`PriorCache`
+    keeps)."""
     return (prior.values(batch.obs, batch.dfa_state),
             prior.values(batch.next_obs, batch.next_dfa_state))
 
 
 class PriorCache:
     """``values(prior, buffer, index)``: the prior of the experiences in the buffer's slots
-    ``index`` as ``(of obs, of next_obs)``, float32 ``[B]`` each; only the slots it does not
-    have (or that were written since) are taken from the buffer and computed.
+    ``index`` as ``(of obs, of next_obs)``, float32 ``[B]`` (or ``[B, n_actions]``) each;
+    only the slots it does not have (or that were written since) are taken from the buffer and
+    computed.
 
     ``prior``: a :class:`~crm_agent.map_prior.MapPrior` or anything with its two methods,
     ``values(obs, dfa_state)`` and ``table()``, whose result is a new object whenever the values
     change (the cache drops everything when it sees another one)."""
 
     def __init__(self, capacity: int) -> None:
-        # zeros: resident only as the buffer's slots are drawn
-        self.of_obs = np.zeros(capacity, dtype=np.float32)
-        self.of_next = np.zeros(capacity, dtype=np.float32)
+        # zeros: resident only as the buffer's slots are drawn; [capacity] for a state prior,
+        # [capacity, n_actions] for a prior per action (crm_agent.action_prior), made on the
+        # first values
+        self.capacity = int(capacity)
+        self.of_obs: np.ndarray | None = None
+        self.of_next: np.ndarray | None = None
         #: the buffer's write serial each cached slot was computed for (0 = none)
         self.serial = np.zeros(capacity, dtype=np.int64)
         self._prior = None
@@ -51,7 +56,15 @@ class PriorCache:
         # a batch may draw a slot twice: each stale slot is computed once
         stale = np.unique(index[self.serial[index] != buffer.serial[index]])
         if stale.size:
-            self.of_obs[stale], self.of_next[stale] = batch_prior(prior, buffer.take(stale))
+            of_obs, of_next = batch_prior(prior, buffer.take(stale))
+            if self.of_obs is None or self.of_obs.shape[1:] != of_obs.shape[1:]:
+                shape = (self.capacity,) + of_obs.shape[1:]
+                self.of_obs = np.zeros(shape, dtype=np.float32)
+                self.of_next = np.zeros(shape, dtype=np.float32)
+                self.serial = np.zeros(self.capacity, dtype=np.int64)
+                stale = np.unique(index)      # every other slot was of the other shape
+                of_obs, of_next = batch_prior(prior, buffer.take(stale))
+            self.of_obs[stale], self.of_next[stale] = of_obs, of_next
             self.serial[stale] = buffer.serial[stale]
             self.computed += stale.size
         return self.of_obs[index], self.of_next[index]
