@@ -102,8 +102,10 @@ class RosHarness:
         are discovered with the rest of this process, seconds before any call -- usually: a
         full CI run still lost the first response to a client made that way (replay's
         is_paused, 2026-12-24).
-        ``resend_every`` (s): for a query without side effects, send the request again at that
-        interval until a response arrives (never for a call that changes the server's state).
+        ``resend_every`` (s): for a query without side effects or an idempotent request (the
+        replay's ``is_paused``, ``resume``: a second one answers what the first would have),
+        send the request again at that interval until a response arrives; never for a request
+        that does something again each time (a reset, a toggle, one message played).
         """
         self.wait_service(client, timeout)
         deadline = time.monotonic() + timeout

@@ -175,7 +175,7 @@ def replay_into_recorder(ros_graph, bag: Path, output: Path, name: str, replay_a
                                      for t in topics for recorder in recorders), 40,
                          f'the recorder to match {topics}')
     wait_answered(ros_graph, is_paused)
-    assert ros_graph.call(resume, Trigger.Request()).message == 'playing'
+    assert ros_graph.call(resume, Trigger.Request(), resend_every=2.0).message == 'playing'
     if stop_when is not None:
         ros_graph.spin_until(lambda: stop_when(output), 60, 'the looped replay')
         player.popen.send_signal(signal.SIGINT)

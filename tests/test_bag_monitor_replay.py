@@ -156,7 +156,7 @@ def replay_into_fresh_monitor(ros_graph, bag_path: Path, task: str) -> None:
         g.spin_until(lambda: colour_matches(monitor) > index, 30,
                      f'the monitor to match replay {index}')
         wait_answered(g, is_paused)
-        assert not g.call(resume, Trigger.Request()).success    # now playing
+        assert not g.call(resume, Trigger.Request(), resend_every=2.0).success    # playing
         g.spin_until(lambda: player.popen.poll() is not None, 40, f'replay of episode {number}')
         assert player.popen.returncode == 0
         finished(g, player)

@@ -85,7 +85,7 @@ def test_replay_control_services_and_parameters(ros_graph, tmp_path):
     assert 'not in the bag' in set_param('seek', 99.0).reason
     assert 'no episode 9' in set_param('seek_episode', 9).reason
     # resume; then the rate: the rest of the last 4 s of bag time at 8x
-    assert g.call(clients['resume'], Trigger.Request()).message == 'playing'
+    assert g.call(clients['resume'], Trigger.Request(), resend_every=2.0).message == 'playing'
     assert not g.call(clients['play_next'], Trigger.Request()).success    # not paused
     assert set_param('rate', 8.0).successful
     started = time.monotonic()

@@ -57,7 +57,7 @@ def replay_and_record(ros_graph, bag, output, name, *replay_args):
     ros_graph.spin_until(lambda: all(f'{t}: 1 publisher(s) matched' in
                                      recorder.log_path.read_text(errors='replace')
                                      for t in topics), 30, f'the recorder to match {topics}')
-    assert ros_graph.call(resume, Trigger.Request()).message == 'playing'
+    assert ros_graph.call(resume, Trigger.Request(), resend_every=2.0).message == 'playing'
     ros_graph.spin_until(lambda: player.popen.poll() is not None, 40, 'the replay to end')
     assert player.popen.returncode == 0
     finished(ros_graph, player)
