@@ -140,7 +140,8 @@ class DQNConfig:
     #: default changes what the learner does (see :meth:`from_stored`).
     ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0, 'lookahead': 0,
                           'shield': 0, 'break_loops': False, 'map_prior': 0.0,
-                          'loop_resolution': 0.0, 'prior_living_cost': False}
+                          'loop_resolution': 0.0, 'prior_living_cost': False,
+                          'prior_actions': False}
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad hyperparameter."""
