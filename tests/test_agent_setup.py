@@ -71,3 +71,28 @@ def test_the_shield_comes_with_the_lookahead_and_the_live_walls(tmp_path):
     attach_agent_lookahead(loaded.learner, AgentOptions(lockstep=False), task, EXTENT, loaded,
                            live)
     assert loaded.learner.shield is None and loaded.learner.lookahead is None
+
+
+def test_the_prior_per_action_comes_through_the_live_walls_in_every_mode(tmp_path):
+    """A checkpoint trained with ``prior_actions``: the agent gives it a prior per action over
+    the reconciled model (the live map's walls) and the agent's own dynamics, in lockstep and in
+    real time alike (the value prior is part of the Q-values the network was trained with)."""
+    from crm_agent.action_prior import ActionPrior
+    from crm_agent.agent_setup import attach_agent_lookahead
+    from crm_agent.lookahead import MapModel
+    task = Task.from_task_string('G(!yellow) & F blue')
+    learner = Learner(OBS_DIM, task.n_states, DQNConfig(prior_actions=True), seed=0)
+    stored = MapModel(np.zeros((EXTENT.height, EXTENT.width), dtype=bool))
+    path = tmp_path / 'per_action.pt'
+    save_checkpoint(path, learner, task.to_description(), EXTENT, map_model=stored)
+    live = np.zeros((EXTENT.height, EXTENT.width), dtype=bool)
+    live[2, 3] = True
+    for lockstep in (True, False):
+        loaded = load_checkpoint(path)
+        options = AgentOptions(lockstep=lockstep)
+        model, _ = attach_agent_lookahead(loaded.learner, options, task, EXTENT, loaded, live)
+        prior = loaded.learner.prior
+        assert isinstance(prior, ActionPrior) and prior.model is model and model.walls[2, 3]
+        assert prior.dyn == options.dynamics
+        obs = np.zeros((2, OBS_DIM), dtype=np.float32)
+        assert loaded.learner.q_values(obs, np.zeros(2, np.int64)).shape == (2, 5)
