@@ -1,9 +1,7 @@
 """The map prior per action (crm_agent.action_prior, ``DQNConfig.prior_actions``)."""
 
 import numpy as np
-import pytest
 
-from automaton_monitor.task import Task
 from crm_agent.action_prior import ActionPrior
 from crm_agent.dqn import DQNConfig, td_target
 from crm_agent.learner import Learner
@@ -12,19 +10,10 @@ from crm_agent.map_prior import MapPrior
 from crm_agent.prior_cache import PriorCache, batch_prior
 from crm_agent.replay_buffer import ReplayBuffer, Transitions
 from sapientino_contract.dynamics import Dynamics, RobotState, step
-from sapientino_contract.features import OBS_DIM, Extent, map_state_features
-from sapientino_contract.maps import parse_map
-
-# 9 x 5: a wall, a row of yellow with blue at its end; never yellow, blue then red
-MAP = parse_map('|         |\n|r   #    |\n|    yyyyb|\n|         |\n|         |\n')
-NEVER = 'G(!yellow) & F(blue & X F red)'
-EXTENT = Extent(MAP.cols, MAP.rows)
-GAMMA = 0.99
-
-
-@pytest.fixture(scope='module')
-def task():
-    return Task.from_task_string(NEVER)
+from sapientino_contract.features import OBS_DIM, map_state_features
+# the state prior's map and task (9 x 5: a wall, a row of yellow with blue at its end; never
+# yellow, blue then red) and its ``task`` fixture
+from test_map_prior import EXTENT, GAMMA, MAP, task  # noqa: F401
 
 
 def poses(rng, n):
