@@ -58,12 +58,11 @@ class PriorCache:
         if stale.size:
             of_obs, of_next = batch_prior(prior, buffer.take(stale))
             if self.of_obs is None or self.of_obs.shape[1:] != of_obs.shape[1:]:
+                # first values, or another prior (its serials were reset above: every slot of
+                # this batch is stale already)
                 shape = (self.capacity,) + of_obs.shape[1:]
                 self.of_obs = np.zeros(shape, dtype=np.float32)
                 self.of_next = np.zeros(shape, dtype=np.float32)
-                self.serial = np.zeros(self.capacity, dtype=np.int64)
-                stale = np.unique(index)      # every other slot was of the other shape
-                of_obs, of_next = batch_prior(prior, buffer.take(stale))
             self.of_obs[stale], self.of_next[stale] = of_obs, of_next
             self.serial[stale] = buffer.serial[stale]
             self.computed += stale.size
