@@ -5,7 +5,8 @@ import numpy as np
 from crm_agent.action_prior import ActionPrior
 from crm_agent.dqn import DQNConfig, td_target
 from crm_agent.learner import Learner
-from crm_agent.lookahead import MapModel, attach_lookahead, snapped_pose, walls_grid
+from crm_agent.lookahead import MapModel, attach_lookahead, snapped_pose
+from crm_agent.model_sim import walls_grid
 from crm_agent.map_prior import MapPrior
 from crm_agent.prior_cache import PriorCache, batch_prior
 from crm_agent.replay_buffer import ReplayBuffer, Transitions

@@ -11,8 +11,8 @@ took up to 3.6 x). :class:`ActionPrior` gives each action its own value,
     prior(s, a) = reward[u, e] + gamma * (not terminal[u, e]) * state_prior(s', next_state[u, e])
 
 with ``s'`` the pose one step of ``a`` reaches through the walls the agent knows (the
-contract's dynamics, :class:`sapientino_contract.vector_sim.VectorSim`, as the lookahead steps)
-and ``e`` the event its map model expects there. Where the model is right the network's
+contract's dynamics through the model, :class:`crm_agent.model_sim.ModelSim`, as the lookahead
+and the shield step) and ``e`` the event its map model expects there. Where the model is right the network's
 residual has nothing left to learn but the model's errors, the step into a forbidden colour
 already carries the task's penalty, and a network at zero acts as the one-step plan.
 
@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from crm_agent.lookahead import NO_EVENT, snapped_pose, walls_grid
+from crm_agent.lookahead import NO_EVENT, snapped_pose
 from crm_agent.map_prior import MapPrior
+from crm_agent.model_sim import ModelSim
 from sapientino_contract.dynamics import Dynamics
 from sapientino_contract.features import OBS_DIM, map_state_features
-from sapientino_contract.vector_sim import VectorSim
 
 
 class ActionPrior:
@@ -45,9 +45,7 @@ class ActionPrior:
         self.dyn = dyn or Dynamics(v_max=self.extent.v_max)
         self.n_actions = int(n_actions)
         self.gamma = state_prior.gamma
-        self._grid = walls_grid(self.model.walls)
-        self._codes: np.ndarray | None = None
-        self._version = -1
+        self.sim = ModelSim(self.model, self.dyn)
 
     # what the rest of the learner reads off a prior
     @property
@@ -61,12 +59,6 @@ class ActionPrior:
     def table(self) -> np.ndarray:
         return self.state_prior.table()
 
-    def _event_codes(self) -> np.ndarray:
-        if self._version != self.model.version or self._codes is None:
-            self._codes = self.model.event_codes()
-            self._version = self.model.version
-        return self._codes
-
     def values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, OBS_DIM)
         u = np.asarray(dfa_state, dtype=np.int64).reshape(-1)
@@ -75,9 +67,8 @@ class ActionPrior:
             return np.zeros((0, a), dtype=np.float32)
         prior = self.state_prior
         x, y, theta, v = snapped_pose(obs, self.extent, self.dyn)
-        sim = VectorSim(self._grid, self.dyn, n * a, codes=self._event_codes())
-        sim.reset(np.arange(n * a), np.repeat(x, a), np.repeat(y, a), np.repeat(theta, a))
-        sim.v = np.repeat(v, a)
+        sim = self.sim.start(np.repeat(x, a), np.repeat(y, a), np.repeat(theta, a),
+                             np.repeat(v, a))
         codes = sim.step(np.tile(np.arange(a), n))
         symbol = np.where(codes >= 0, codes, NO_EVENT)
         eu = np.repeat(u, a)

@@ -33,10 +33,9 @@ from typing import Callable
 
 import numpy as np
 
+from crm_agent.model_sim import ModelSim
 from sapientino_contract.dynamics import Dynamics
 from sapientino_contract.features import Extent, map_state_features, pose_from_features
-from sapientino_contract.maps import GridMap
-from sapientino_contract.vector_sim import VectorSim
 
 Values = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Q-values ``[B, n_actions]`` of observations ``[B, 6]`` in DFA states ``[B]``."""
@@ -149,20 +148,7 @@ class Lookahead:
         # Every action sequence, row-major: sequences[j, k] = the k-th action of sequence j.
         self.sequences = np.array(list(itertools.product(range(n_actions), repeat=horizon)),
                                   dtype=np.int64)
-        self._grid = None
-        self._codes: np.ndarray | None = None
-        self._version = -1
-
-    def _walls_grid(self):
-        if self._grid is None:
-            self._grid = walls_grid(self.model.walls)
-        return self._grid
-
-    def _event_codes(self) -> np.ndarray:
-        if self._version != self.model.version or self._codes is None:
-            self._codes = self.model.event_codes()
-            self._version = self.model.version
-        return self._codes
+        self.sim = ModelSim(model, self.dyn)
 
     def pose(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The robots' poses from their features (:func:`snapped_pose`)."""
@@ -183,10 +169,7 @@ class Lookahead:
             allowed = safe & (q_now >= best - self.margin)
         robot, seq = np.nonzero(allowed[:, self.sequences[:, 0]])           # candidate pairs
         x, y, theta, v = self.pose(obs)
-        sim = VectorSim(self._walls_grid(), self.dyn, robot.shape[0],
-                        codes=self._event_codes())
-        sim.reset(np.arange(robot.shape[0]), x[robot], y[robot], theta[robot])
-        sim.v = v[robot].copy()  # any speed the odometry reports, as it is
+        sim = self.sim.start(x[robot], y[robot], theta[robot], v[robot])
         eu = u[robot]
         done = np.zeros(robot.shape[0], dtype=bool)
         score = np.zeros(robot.shape[0])
@@ -222,13 +205,6 @@ def check_extent(model: MapModel, extent: Extent) -> None:
     if (model.cols, model.rows) != (extent.width, extent.height):
         raise ValueError(f'map model is {model.cols} x {model.rows} cells, the extent '
                          f'{extent.width} x {extent.height}')
-
-
-def walls_grid(walls: np.ndarray) -> GridMap:
-    """A map with only the walls (bool ``[rows, cols]``): what the model steps through."""
-    walls = np.asarray(walls, dtype=bool)
-    cells = tuple(''.join('#' if w else ' ' for w in row) for row in walls)
-    return GridMap(cells, walls.shape[1], walls.shape[0], initial_cell=(0, 0))
 
 
 def snapped_pose(obs: np.ndarray, extent: Extent, dyn: Dynamics

@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from crm_agent.lockstep import Odometry
-from crm_agent.lookahead import snapped_pose, walls_grid
+from crm_agent.lookahead import snapped_pose
+from crm_agent.model_sim import walls_grid
 from sapientino_contract.dynamics import Dynamics, RobotState, step, to_ros
 from sapientino_contract.features import Extent, odometry_features
 

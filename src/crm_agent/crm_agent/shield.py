@@ -36,10 +36,10 @@ import itertools
 
 import numpy as np
 
-from crm_agent.lookahead import NO_EVENT, MapModel, check_extent, snapped_pose, walls_grid
+from crm_agent.lookahead import NO_EVENT, MapModel, check_extent, snapped_pose
+from crm_agent.model_sim import ModelSim
 from sapientino_contract.dynamics import Dynamics
 from sapientino_contract.features import Extent
-from sapientino_contract.vector_sim import VectorSim
 
 #: How far (cells) the shield's pose may be from the robot's: the float32 features' position
 #: error is below 2e-6 cells on maps up to 64 cells across; this leaves a margin of five.
@@ -70,8 +70,8 @@ class Shield:
         self.dyn = dyn or Dynamics(v_max=extent.v_max)
         self.sequences = np.array(list(itertools.product(range(n_actions), repeat=horizon)),
                                   dtype=np.int64)
-        self._grid = walls_grid(model.walls)
-        self._version, self._codes, self._danger = -1, None, None
+        self.sim = ModelSim(model, self.dyn)
+        self._version, self._danger = -1, None
 
     @property
     def restricts(self) -> bool:
@@ -81,11 +81,11 @@ class Shield:
     def _refresh(self) -> None:
         """Event codes and the states in danger (a known symbol sequence of at most
         ``horizon`` steps leads from them to failure), after the model changed."""
-        if self._version == self.model.version and self._codes is not None:
+        if self._version == self.model.version and self._danger is not None:
             return
         self._version = self.model.version
-        self._codes = self.model.event_codes()
-        known = np.unique(self._codes[self._codes >= 0])
+        codes = self.sim.codes()
+        known = np.unique(codes[codes >= 0])
         symbols = np.concatenate([[NO_EVENT], known]).astype(np.int64)
         reach = self.failure.copy()      # states from which failure is k known steps away
         for _ in range(self.horizon):
@@ -138,9 +138,7 @@ class Shield:
         DFA state ``u``: (entered a failure state, came within ``POSITION_TOLERANCE`` of a
         cell boundary on the way), bool arrays."""
         n = x.shape[0]
-        sim = VectorSim(self._grid, self.dyn, n, codes=self._codes)
-        sim.reset(np.arange(n), x, y, theta)
-        sim.v = np.array(v, dtype=np.float64)
+        sim = self.sim.start(x, y, theta, v)
         near = _near_boundary(sim.x) | _near_boundary(sim.y)
         eu = np.array(u, dtype=np.int64)
         done = np.zeros(n, dtype=bool)
