@@ -36,9 +36,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -339,8 +339,11 @@ def main(argv: list[str] | None = None) -> int:
             for job in todo:
                 _announce(run_job(job))
         else:
-            with ProcessPoolExecutor(args.workers, mp_context=get_context('spawn')) as pool:
-                for record in pool.map(run_job, todo):
+            # A SIGTERM (kill PID) ends the runs as Ctrl-C does: leaving the ``with`` block
+            # terminates the pool's workers, who would otherwise train their runs to the end.
+            signal.signal(signal.SIGTERM, _exit_on_sigterm)
+            with get_context('spawn').Pool(args.workers) as pool:
+                for record in pool.imap(run_job, todo):
                     _announce(record)
     records = [json.loads(j.path.read_text()) for j in jobs if j.path.is_file()]
     markdown = report.results_markdown(
@@ -360,6 +363,10 @@ def main(argv: list[str] | None = None) -> int:
 def argv_line(argv: list[str] | None) -> str:
     args = sys.argv[1:] if argv is None else argv
     return 'python bench/bench.py ' + ' '.join(args)
+
+
+def _exit_on_sigterm(signum, frame) -> None:
+    raise SystemExit(128 + signum)
 
 
 def _announce(record: dict) -> None:

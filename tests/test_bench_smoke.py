@@ -429,3 +429,42 @@ def test_shield_eval_values_by_the_prior_alone_whatever_the_network(tmp_path, ca
     assert (prior_row['success'], prior_row['fixed_start_length']) == (
         round(again.success_rate, 3), again.fixed_start_length)
     assert abs(prior_row['mean_length'] - again.mean_length) <= 0.05 + 1e-9
+
+
+def test_sigterm_ends_the_runs_of_every_worker(tmp_path):
+    """``kill PID`` of a two-worker benchmark stops its workers too, as Ctrl-C does (they used
+    to train their runs to the end, then wait for good)."""
+    import signal
+    import time
+
+    out = tmp_path / 'bench'
+    env = {**os.environ, 'OMP_NUM_THREADS': '1'}
+    proc = subprocess.Popen([sys.executable, str(ROOT / 'bench' / 'bench.py'), '--maps',
+                             'map1_easy', '--configs', 'crm', '--seeds', '2', '--workers', '2',
+                             '--out', str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    group = proc.pid
+    try:
+        logs = [out / 'runs' / f'map1_easy_crm_s{seed}' / 'episodes.csv' for seed in (0, 1)]
+        deadline = time.monotonic() + 90
+        while not all(p.is_file() and p.read_text().count('\n') > 1 for p in logs):
+            assert proc.poll() is None, proc.stdout.read().decode()[-3000:]
+            assert time.monotonic() < deadline, 'the workers did not start training'
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 128 + signal.SIGTERM
+        deadline = time.monotonic() + 15
+        while True:               # every process of the benchmark's group is gone
+            try:
+                os.killpg(group, 0)
+            except ProcessLookupError:
+                break
+            assert time.monotonic() < deadline, 'a worker outlived the benchmark'
+            time.sleep(0.2)
+        assert not list((out / 'runs').glob('*.json'))   # no run was written as finished
+    finally:
+        try:
+            os.killpg(group, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=10)
