@@ -468,3 +468,31 @@ def test_sigterm_ends_the_runs_of_every_worker(tmp_path):
         except ProcessLookupError:
             pass
         proc.wait(timeout=10)
+
+
+def test_value_drift_prints_the_values_at_each_evaluation(tmp_path):
+    """bench/value_drift.py, as its docstring runs it: one JSON line per evaluation with the
+    policy's and the prior's values at the cells asked for; a wall cell is refused by name."""
+    script = str(ROOT / 'bench' / 'value_drift.py')
+    env = {**os.environ, 'OMP_NUM_THREADS': '1'}
+    proc = subprocess.run([sys.executable, script, 'map1_easy', '--episodes', '20',
+                           '--dfa-state', '0', '--cells', '1,1', '3,2'], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith('{')]
+    assert [line['episode'] for line in lines] == [10, 20]
+    for line in lines:
+        assert line['cells'] == ['1,1', '3,2']
+        assert len(line['q']) == len(line['prior']) == 2
+        assert line['model_version'] > 0          # the model learned colours on the way
+        # the prior of map1_easy's two-colour task: positive next to the colours
+        assert all(-1.0 < v < 1.0 for v in line['q'] + line['prior'])
+    from sapientino_contract.maps import load_map
+    grid = load_map(str(ROOT / 'bench' / 'generated_suite' / 'gen07_12x10_never3.txt'))
+    wall = next((c, r) for r in range(grid.rows) for c in range(grid.cols)
+                if grid.blocked_grid[r][c])
+    proc = subprocess.run([sys.executable, script, 'gen07_12x10_never3', '--cells',
+                           f'{wall[0]},{wall[1]}'], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2
+    assert f'cell {wall[0]},{wall[1]} is not a free cell of gen07_12x10_never3' in proc.stderr
