@@ -73,6 +73,8 @@ class Job:
     """map file of a generated-suite map (empty: ``map`` is a seed map name)"""
     task: str = ''
     """task string (empty: the seed map's seed task)"""
+    later_starts: float = 0.0
+    """share of our training episodes that start in a later DFA state (``--later-starts``)"""
 
     @property
     def name(self) -> str:
@@ -144,11 +146,13 @@ def run_job(job: Job) -> dict:
             crm=job.config == 'crm',
             max_episode_steps=job.max_episode_steps, eval_every=job.eval_every,
             eval_starts=job.eval_starts, run_dir=str(Path(job.out) / 'runs' / job.name),
-            random_start_speed=job.random_start_speed, tensorboard=False, quiet=True)
+            random_start_speed=job.random_start_speed, later_starts=job.later_starts,
+            tensorboard=False, quiet=True)
         config = DQNConfig.from_dict(dict(job.dqn))
         result = train(options, config).to_dict()
         result['hyperparameters'] = config.to_dict()
         result['random_start_speed'] = job.random_start_speed
+        result['later_starts'] = job.later_starts
     record = {'map': job.map, 'config': job.config, 'seed': job.seed, 'task': task_string,
               'budget_episodes': job.episodes, 'eval_every': job.eval_every,
               'eval_starts': job.eval_starts, 'max_episode_steps': job.max_episode_steps,
@@ -230,6 +234,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--random-start-speed', type=float, default=None, metavar='SHARE',
                         help='share of our training episodes that start moving (default: the '
                              'headless trainer\'s, TrainerOptions.random_start_speed)')
+    parser.add_argument('--later-starts', type=float, default=None, metavar='SHARE',
+                        help='share of our training episodes that start in a later DFA state '
+                             '(default: the headless trainer\'s, TrainerOptions.later_starts)')
     return parser
 
 
@@ -248,14 +255,16 @@ def parse_dqn_overrides(items: list[str]) -> tuple:
 
 
 def kept_run_matches(job: Job) -> bool:
-    """Whether an existing run file was made with this job's DQN configuration and share of
-    moving starts (a run stored without the share started every episode at rest)."""
+    """Whether an existing run file was made with this job's DQN configuration and shares of
+    moving and later-state starts (a run stored without a share had none)."""
     from crm_agent.dqn import DQNConfig
 
     if job.config == 'sb3':
         return True
     record = json.loads(job.path.read_text())
     if record.get('random_start_speed', 0.0) != job.random_start_speed:
+        return False
+    if record.get('later_starts', 0.0) != job.later_starts:
         return False
     stored = record.get('hyperparameters')
     if stored is None:
@@ -298,6 +307,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f'bench: --random-start-speed must be a share in [0, 1], got {share}',
               file=sys.stderr)
         return 2
+    later = TrainerOptions().later_starts if args.later_starts is None else args.later_starts
+    if not 0.0 <= later <= 1.0:
+        print(f'bench: --later-starts must be a share in [0, 1], got {later}', file=sys.stderr)
+        return 2
     try:
         dqn = parse_dqn_overrides(args.dqn)
     except ValueError as err:
@@ -322,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     generated = args.suite == 'generated'
     jobs = [Job(m, c, s, sb3_episodes[m] if c == 'sb3' else episodes[m], eval_every,
                 eval_starts, max_steps, str(out), dqn, share,
-                suite[m].map if generated else '', suite[m].task if generated else '')
+                suite[m].map if generated else '', suite[m].task if generated else '', later)
             for c in configs for m in maps for s in range(seeds)]  # ours first: SB3 is slowest
     if not args.report_only:
         if args.resume:
@@ -330,7 +343,8 @@ def main(argv: list[str] | None = None) -> int:
             if stale:
                 print(f'bench: --resume: {stale[0]} (and {len(stale) - 1} more) was trained '
                       'with other DQN hyperparameters (--dqn) or another share of moving '
-                      'starts (--random-start-speed) than this command\'s: use another --out',
+                      'or later-state starts (--random-start-speed, --later-starts) than this '
+                      'command\'s: use another --out',
                       file=sys.stderr)
                 return 2
         todo = [j for j in jobs if not (args.resume and j.path.is_file())]

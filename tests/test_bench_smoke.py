@@ -496,3 +496,24 @@ def test_value_drift_prints_the_values_at_each_evaluation(tmp_path):
                           text=True, timeout=120)
     assert proc.returncode == 2
     assert f'cell {wall[0]},{wall[1]} is not a free cell of gen07_12x10_never3' in proc.stderr
+
+
+def test_later_starts_reach_the_runs_and_their_records(tmp_path):
+    out = tmp_path / 'bench'
+    env = {**os.environ, 'OMP_NUM_THREADS': '1'}
+    script = str(ROOT / 'bench' / 'bench.py')
+    proc = subprocess.run([sys.executable, script, '--quick', '--maps', 'map2_easy', '--configs',
+                           'crm', '--later-starts', '0.5', '--out', str(out)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    record = json.loads((out / 'runs' / 'map2_easy_crm_s0.json').read_text())
+    assert record['later_starts'] == 0.5
+    # --resume keeps it only for the same share
+    again = subprocess.run([sys.executable, script, '--quick', '--maps', 'map2_easy', '--configs',
+                            'crm', '--resume', '--out', str(out)], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 2 and '--later-starts' in again.stderr
+    bad = subprocess.run([sys.executable, script, '--later-starts', '2', '--out', str(out)],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert '--later-starts must be a share in [0, 1], got 2.0' in bad.stderr

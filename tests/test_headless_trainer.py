@@ -133,6 +133,38 @@ def test_random_start_speed_starts_that_share_of_episodes_moving():
         starts(random_start_speed=1.5)
 
 
+def test_later_starts_begin_that_share_of_episodes_in_a_later_dfa_state():
+    from sapientino_train.headless_trainer import later_states
+
+    def starts(**options):
+        trainer = HeadlessTrainer(TrainerOptions(map='map3_hard', quiet=True, tensorboard=False,
+                                                 robots=1, episodes=10_000, **options), TINY)
+        trainer.u = np.zeros(1, dtype=np.int64)
+        trainer.length, trainer.ret = np.zeros(1, dtype=np.int64), np.zeros(1)
+        trainer.active, trainer.started = np.zeros(1, dtype=bool), 0
+        out = []
+        for _ in range(400):
+            trainer._start(np.array([0]))
+            out.append((int(trainer.u[0]), trainer.sim.x[0], trainer.sim.y[0],
+                        trainer.sim.theta_deg[0]))
+        return trainer.task, out
+
+    task, initial = starts()
+    later = set(later_states(task).tolist())
+    # map3_hard's task visits three colours in order: two states lie between start and goal
+    assert len(later) == 2 and task.initial not in later
+    assert {u for u, *_ in initial} == {task.initial}
+    _, half = starts(later_starts=0.5)
+    assert 0.4 < np.mean([u in later for u, *_ in half]) < 0.6
+    assert {u for u, *_ in half} == later | {task.initial}     # both later states drawn
+    # the start poses do not change (the later states come from a stream of their own)
+    assert [pose for _, *pose in initial] == [pose for _, *pose in half]
+    _, every = starts(later_starts=1.0)
+    assert {u for u, *_ in every} == later
+    with pytest.raises(ValueError, match='later_starts'):
+        starts(later_starts=1.5)
+
+
 def test_learns_map1_easy(tmp_path):
     """A real (small) learning check: one colour, random starts, a few thousand steps."""
     result = train(TrainerOptions(map='map1_easy', episodes=30, robots=8, eval_every=10,
@@ -150,13 +182,22 @@ def test_cli_smoke_and_clear_errors(tmp_path):
                         capture_output=True, text=True, timeout=120)
     assert ok.returncode == 0, ok.stderr
     assert 'best checkpoint' in ok.stdout
+    later = subprocess.run(run + ['--map', 'map2_easy', '--episodes', '4', '--robots', '2',
+                                  '--max-episode-steps', '20', '--eval-starts', '2',
+                                  '--hidden', '8', '--learning-starts', '5', '--no-tensorboard',
+                                  '--later-starts', '0.5', '--run-dir', str(tmp_path / 'later')],
+                           capture_output=True, text=True, timeout=120)
+    assert later.returncode == 0, later.stderr
+    stored = load_checkpoint(tmp_path / 'later' / 'checkpoints' / 'last.pt')
+    assert stored.metadata['later_starts'] == 0.5
 
 
 
 @pytest.mark.parametrize('args,message', [(['--map', 'no_such_map'], 'no_such_map'),
                                           (['--gamma', '2'], 'gamma'),
                                           (['--task', 'F(purple'], 'purple'),
-                                          (['--checkpoint', 'missing.pt'], 'missing.pt')])
+                                          (['--checkpoint', 'missing.pt'], 'missing.pt'),
+                                          (['--later-starts', '1.5'], 'later_starts')])
 def test_bad_input_is_a_clear_error(args, message, capsys):
     from sapientino_train.headless_trainer import main
 

@@ -64,6 +64,13 @@ class TrainerOptions(RunOptions):
     """share of the random-start training episodes that also start moving, at a speed drawn
     uniformly from the speeds the robot can reach (0 = every episode starts at rest, as every
     evaluation does); more of the fast approaches to the colours get tried"""
+    later_starts: float = 0.0
+    """share of the training episodes that start in a later DFA state (drawn uniformly among
+    those the task reaches from its start without ending), as if the robot had already met the
+    task's first colours: the expert of each later state then learns from episodes of its own,
+    not only from the counterfactual experiences of the first expert's path (a probe:
+    docs/experiments.md, 2026-12-24, "why greedy success collapses"); evaluations always start
+    in the task's initial state"""
     eval_every: int = 10
     """greedy evaluation every this many finished training episodes (0 = only at the end)"""
     eval_starts: int = 100
@@ -117,6 +124,20 @@ def seed_task_string(map_name: str) -> str:
     return ','.join(SEED_TASKS[map_name])
 
 
+def later_states(task: Task) -> np.ndarray:
+    """The DFA states other than the initial one that ``task`` reaches from it without ending
+    (int64, sorted): where ``later_starts`` episodes may begin."""
+    reached, todo = {int(task.initial)}, [int(task.initial)]
+    while todo:
+        u = todo.pop()
+        for symbol in range(task.next_state.shape[1]):
+            v = int(task.next_state[u, symbol])
+            if not task.terminal[u, symbol] and v not in reached:
+                reached.add(v)
+                todo.append(v)
+    return np.array(sorted(reached - {int(task.initial)}), dtype=np.int64)
+
+
 def _better(result: EvalResult, best: dict | None) -> bool:
     if best is None:
         return True
@@ -134,6 +155,8 @@ class HeadlessTrainer:
         if not 0.0 <= options.random_start_speed <= 1.0:
             raise ValueError(f'random_start_speed must lie in [0, 1], got '
                              f'{options.random_start_speed}')
+        if not 0.0 <= options.later_starts <= 1.0:
+            raise ValueError(f'later_starts must lie in [0, 1], got {options.later_starts}')
         self.options = options
         # A checkpoint brings its own settings (network size, buffer, schedule), not the flags'.
         loaded = load_checkpoint(options.checkpoint) if options.checkpoint else None
@@ -174,6 +197,9 @@ class HeadlessTrainer:
         self.start_rng = np.random.default_rng([options.seed, 1])  # own stream for the starts
         # Start speeds from a stream of their own: the start cells and headings stay the same.
         self.speed_rng = np.random.default_rng([options.seed, 2])
+        # Later DFA starts from a stream of their own too: without them nothing else changes.
+        self.later_rng = np.random.default_rng([options.seed, 3])
+        self.later_states = later_states(self.task)
         self.report = RunReport(options.run_dir or None, '', options.tensorboard, options.quiet)
         self.checkpoint_dir = Path(options.run_dir) / 'checkpoints' if options.run_dir else None
 
@@ -190,7 +216,13 @@ class HeadlessTrainer:
             if self.task.terminal[self.task.initial, symbol]:
                 raise ValueError(f'{self.grid.source}: the start cell already ends the task '
                                  f'{self.task_string!r}')
-            self.u[robot] = self.task.next_state[self.task.initial, symbol]
+            start = self.task.initial
+            if self.options.later_starts and self.later_states.size \
+                    and self.later_rng.random() < self.options.later_starts:
+                later = int(self.later_rng.choice(self.later_states))
+                if not self.task.terminal[later, symbol]:
+                    start = later
+            self.u[robot] = self.task.next_state[start, symbol]
             self.length[robot] = 0
             self.ret[robot] = 0.0
             self.active[robot] = True
@@ -237,6 +269,7 @@ class HeadlessTrainer:
         return {'source': 'headless_trainer', 'task': self.task_string, 'crm': self.options.crm,
                 'random_start': self.options.random_start,
                 'random_start_speed': self.options.random_start_speed,
+                'later_starts': self.options.later_starts,
                 'robots': self.options.robots,
                 'seed': self.options.seed, 'episodes': self.finished,
                 'evaluation': evaluation}
