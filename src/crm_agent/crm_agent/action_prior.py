@@ -12,9 +12,10 @@ took up to 3.6 x). :class:`ActionPrior` gives each action its own value,
 
 with ``s'`` the pose one step of ``a`` reaches through the walls the agent knows (the
 contract's dynamics through the model, :class:`crm_agent.model_sim.ModelSim`, as the lookahead
-and the shield step) and ``e`` the event its map model expects there. Where the model is right the network's
-residual has nothing left to learn but the model's errors, the step into a forbidden colour
-already carries the task's penalty, and a network at zero acts as the one-step plan.
+and the shield step) and ``e`` the event its map model expects there. Where the model is right
+the network's residual has nothing left to learn but the model's errors, the step into a
+forbidden colour already carries the task's penalty, and a network at zero acts as the one-step
+plan.
 
 It is a reparametrisation of the Q-values like the state prior (any fixed function of state and
 action added to the network's output and to the targets it bootstraps from leaves Q-learning's
