@@ -1,4 +1,4 @@
-"""Robots stepped through a map model: the contract's dynamics on the walls the agent knows (no ROS).
+"""Robots stepped through a map model: the contract's dynamics on the known walls (no ROS).
 
 The lookahead (:mod:`crm_agent.lookahead`), the shield (:mod:`crm_agent.shield`) and the map
 prior per action (:mod:`crm_agent.action_prior`) all ask the same question: where does this
