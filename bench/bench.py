@@ -342,9 +342,9 @@ def main(argv: list[str] | None = None) -> int:
             stale = [str(j.path) for j in jobs if j.path.is_file() and not kept_run_matches(j)]
             if stale:
                 print(f'bench: --resume: {stale[0]} (and {len(stale) - 1} more) was trained '
-                      'with other DQN hyperparameters (--dqn) or another share of moving '
-                      'or later-state starts (--random-start-speed, --later-starts) than this '
-                      'command\'s: use another --out',
+                      'with other DQN hyperparameters (--dqn) or another share of moving starts '
+                      'or of later-state starts (--random-start-speed, --later-starts) than '
+                      'this command\'s: use another --out',
                       file=sys.stderr)
                 return 2
         todo = [j for j in jobs if not (args.resume and j.path.is_file())]
