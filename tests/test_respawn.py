@@ -120,6 +120,23 @@ def test_killed_sim_and_monitor_come_back_and_training_finishes(tmp_path):
     assert_no_survivors(run_dir)
 
 
+LATCHED_TOPICS = ('/map', '/map_markers', '/dfa/description')
+
+
+def flushed_topics(bag_dir: Path) -> set[str]:
+    """Topics with a message in a chunk the recorder has already written to its open file."""
+    from mcap.records import Message
+
+    from sapientino_bag.mcap_scan import McapScan
+
+    topics = set()
+    for path in bag_dir.glob('*/*.mcap'):
+        scan = McapScan(path)
+        topics |= {scan.channels[r.channel_id].topic for r in scan.records()
+                   if isinstance(r, Message) and r.channel_id in scan.channels}
+    return topics
+
+
 def test_a_killed_recorder_continues_the_bag_in_a_new_split(tmp_path):
     from sapientino_bag.bag_reader import BagReader
     from sapientino_bag.metadata import read_metadata
@@ -129,6 +146,10 @@ def test_a_killed_recorder_continues_the_bag_in_a_new_split(tmp_path):
     proc, run_dir, bag_dir, out = start(tmp_path, episodes=RECORDER_EPISODES)
     try:
         wait_for(lambda: bag_dir.exists() and any(bag_dir.iterdir()), 120, 'the bag folder')
+        # The killed recorder loses its open chunk: kill it only once the latched messages
+        # (received when it subscribed, late on a loaded machine) are in a written one.
+        wait_for(lambda: set(LATCHED_TOPICS) <= flushed_topics(bag_dir), 120,
+                 'the latched topics in the first split')
         kill_and_wait_for_return(proc, run_dir, 'recorder_node')
         text = finish(proc, out)
     finally:
@@ -150,7 +171,7 @@ def test_a_killed_recorder_continues_the_bag_in_a_new_split(tmp_path):
     # The new recorder's latched subscriptions get the map and the task delivered again, so
     # the second split starts with them too (as repeat_transient_local would write them);
     # read as one series, the bag yields each such copy once (the same publish time and bytes).
-    for topic in ('/map', '/map_markers', '/dfa/description'):
+    for topic in LATCHED_TOPICS:
         assert stored[topic] == 2 and recorded[topic] == 1, topic
         stored[topic] = 1
     assert recorded == stored
