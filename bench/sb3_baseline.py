@@ -180,11 +180,14 @@ def _train(env: gym.Env, grid, dyn, task: Task, seed: int, episodes: int, eval_e
     """SB3 DQN on ``env`` (headless or through the graph); evaluation on ``grid``/``dyn``."""
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
 
     if task.n_states + OBS_DIM != env.observation_space.shape[0]:
         raise ValueError(f'the environment observes {env.observation_space.shape[0]} values, '
                          f'the task needs {OBS_DIM} + {task.n_states}')
     model = DQN('MlpPolicy', env, seed=seed, verbose=0, device='cpu', **kwargs)
+    # SB3's default logger makes an (empty) SB3-<date> folder in the temp dir at every learn()
+    model.set_logger(Logger(None, []))
     evaluations: list[dict] = []
     wall_start = time.monotonic()
 

@@ -17,8 +17,9 @@ sys.path.insert(0, str(ROOT / 'bench'))
 
 
 def test_bench_quick_writes_tables_curves_and_runs(tmp_path):
-    out = tmp_path / 'bench'
-    env = {**os.environ, 'OMP_NUM_THREADS': '1'}
+    out, temp = tmp_path / 'bench', tmp_path / 'temp'
+    temp.mkdir()
+    env = {**os.environ, 'OMP_NUM_THREADS': '1', 'TMPDIR': str(temp)}
     proc = subprocess.run([sys.executable, str(ROOT / 'bench' / 'bench.py'), '--quick',
                            '--out', str(out)], cwd=ROOT, env=env, capture_output=True,
                           text=True, timeout=120)
@@ -37,6 +38,7 @@ def test_bench_quick_writes_tables_curves_and_runs(tmp_path):
         assert record['evaluations'][-1]['episodes'] == 6  # 5 random starts + the fixed start
     planner = json.loads((out / 'planner.json').read_text())
     assert planner['map1_easy@0.1']['steps'] == 16
+    assert not list(temp.glob('SB3-*')), 'the SB3 run left its logger folder in the temp dir'
 
 
 def test_bench_rejects_an_unknown_map(tmp_path):

@@ -64,6 +64,7 @@ def test_passes_gymnasiums_checker_and_rewards_come_from_the_monitor(ros_graph):
 def test_stable_baselines3_dqn_trains_through_the_graph(ros_graph):
     import torch
     from stable_baselines3 import DQN
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.monitor import Monitor
 
     torch.set_num_threads(1)
@@ -76,6 +77,7 @@ def test_stable_baselines3_dqn_trains_through_the_graph(ros_graph):
         model = DQN('MlpPolicy', env, learning_starts=200, train_freq=8, buffer_size=5000,
                     batch_size=64, target_update_interval=200, exploration_fraction=0.5,
                     policy_kwargs={'net_arch': [64, 64]}, seed=0, device='cpu')
+        model.set_logger(Logger(None, []))  # no SB3-<date> folder left in the temp dir
         model.learn(total_timesteps=2000)
         assert model.num_timesteps == 2000
         lengths = env.get_episode_lengths()
