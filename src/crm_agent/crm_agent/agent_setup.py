@@ -193,6 +193,9 @@ def attach_agent_lookahead(learner: Learner, options: AgentOptions, task: Task, 
     learner.prior = map_prior_for(model, task, extent, learner.config.gamma,
                                   learner.config.map_prior, learner.config.prior_living_cost,
                                   learner.config.prior_actions, options.dynamics)
+    from crm_agent.value_ceiling import value_ceiling_for
+    learner.ceiling = (value_ceiling_for(model, task, extent, learner.config.gamma)
+                       if learner.config.value_ceiling else None)
     if learner.config.map_prior > 0 and model is None:
         notes.append(('warning', f'map_prior {learner.config.map_prior} needs the walls (the '
                                  f'map topic) or a checkpoint with a map model; neither is '

@@ -135,13 +135,18 @@ class DQNConfig:
     contract's dynamics and the map model, its expected event's reward, then the state prior
     where it lands; False: the state prior, the same for every action, so the network learns
     every difference between actions"""
+    value_ceiling: bool = False
+    """clip the bootstrapped next-state value to the most any return from that place and DFA
+    state can be by the map model (an optimistic plan: top speed, any heading, the colours
+    seen; crm_agent.value_ceiling): no value the replay data can support is removed, the
+    overestimates of experts trained mostly by counterfactual experiences are"""
 
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
     ABSENT_IN_OLD_RUNS = {'bound_bootstrap': False, 'policy_tau': 1.0, 'lookahead': 0,
                           'shield': 0, 'break_loops': False, 'map_prior': 0.0,
                           'loop_resolution': 0.0, 'prior_living_cost': False,
-                          'prior_actions': False}
+                          'prior_actions': False, 'value_ceiling': False}
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad hyperparameter."""
@@ -233,7 +238,7 @@ QValues = Callable[..., 'torch.Tensor | np.ndarray']
 
 @torch.no_grad()
 def td_target(online: QValues, target: QValues, batch: Batch | Transitions, config: DQNConfig,
-              bounds=None, prior_next=None, prior_here=None):
+              bounds=None, prior_next=None, prior_here=None, ceiling=None):
     """The (double-)DQN target ``[B]`` of ``batch``, without gradient.
 
     ``batch`` holds torch tensors (:class:`Batch`) or numpy arrays (:class:`Transitions`);
@@ -245,7 +250,8 @@ def td_target(online: QValues, target: QValues, batch: Batch | Transitions, conf
     those of the Q-values with the prior, ``network + prior``. ``[B, n_actions]``: a prior per
     action (crm_agent.action_prior), added before the argmax; ``prior_here``, of the same shape
     for the batch's states, then enters advantage learning's gap (a per-state prior leaves the
-    gap unchanged and is not needed).
+    gap unchanged and is not needed). ``ceiling``: ``[B]``, the most the next states' values can
+    be (crm_agent.value_ceiling); the bootstrapped value is clipped to it.
     """
     xp = torch if isinstance(batch.reward, torch.Tensor) else np
     rows = xp.arange(batch.action.shape[0], device=batch.action.device)
@@ -263,6 +269,8 @@ def td_target(online: QValues, target: QValues, batch: Batch | Transitions, conf
         low, high = bounds
         next_value = xp.minimum(xp.maximum(next_value, low[batch.next_dfa_state]),
                                 high[batch.next_dfa_state])
+    if ceiling is not None:
+        next_value = xp.minimum(next_value, ceiling)
     # Easy to overlook: only goal/failure stop bootstrapping; the time limit does not.
     value = batch.reward + config.gamma * (1.0 - batch.terminal) * next_value
     if config.advantage_learning:
@@ -283,13 +291,15 @@ def td_target(online: QValues, target: QValues, batch: Batch | Transitions, conf
 def update(q_net: GatedExpertQNetwork, target_net: GatedExpertQNetwork,
            optimizer: torch.optim.Optimizer, batch: Batch, config: DQNConfig,
            bounds: tuple[torch.Tensor, torch.Tensor] | None = None,
-           prior: tuple[torch.Tensor, torch.Tensor] | None = None) -> UpdateInfo:
+           prior: tuple[torch.Tensor, torch.Tensor] | None = None,
+           ceiling: torch.Tensor | None = None) -> UpdateInfo:
     """One gradient step on ``batch`` (the target network is updated separately).
     ``prior``: the value prior ``[B]`` of the batch's states and next states
     (crm_agent.map_prior), or ``[B, n_actions]`` each (crm_agent.action_prior); the network
-    then learns ``Q - prior``."""
+    then learns ``Q - prior``. ``ceiling``: ``[B]``, the most the next states' values can be
+    (crm_agent.value_ceiling)."""
     here, after = prior if prior is not None else (None, None)
-    target = td_target(q_net, target_net, batch, config, bounds, after, here)
+    target = td_target(q_net, target_net, batch, config, bounds, after, here, ceiling)
     q_taken = q_net(batch.obs, batch.dfa_state).gather(1, batch.action[:, None]).squeeze(1)
     if here is not None:
         q_taken = q_taken + (here.gather(1, batch.action[:, None]).squeeze(1)

@@ -79,18 +79,20 @@ class NumpyDQN:
         return numpy_forward(self.q, obs, dfa_state)[0]
 
     def update(self, batch: Transitions,
-               prior: tuple[np.ndarray, np.ndarray] | None = None) -> UpdateInfo:
+               prior: tuple[np.ndarray, np.ndarray] | None = None,
+               ceiling: np.ndarray | None = None) -> UpdateInfo:
         """One gradient step on a numpy batch, then the target update when it is due.
         ``prior``: the value prior ``[B]`` of the batch's states and next states
         (crm_agent.map_prior), or ``[B, n_actions]`` each (crm_agent.action_prior); the
-        network then learns ``Q - prior``."""
+        network then learns ``Q - prior``. ``ceiling``: ``[B]``, the most the next states'
+        values can be (crm_agent.value_ceiling)."""
         config = self.config
         size = batch.action.shape[0]
         rows = np.arange(size)
         here, after = prior if prior is not None else (None, None)
         target = td_target(lambda obs, u: numpy_forward(self.q, obs, u)[0],
                            lambda obs, u: numpy_forward(self.t, obs, u)[0], batch, config,
-                           self.bounds, after, here)
+                           self.bounds, after, here, ceiling)
         q, cache = numpy_forward(self.q, batch.obs, batch.dfa_state)
         q_taken = q[rows, batch.action]
         if here is not None:

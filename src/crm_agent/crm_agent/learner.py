@@ -85,6 +85,9 @@ class Learner:
         #: crm_agent.map_prior.MapPrior added to every Q-value (``config.map_prior`` > 0;
         #: attached with the lookahead), or None
         self.prior = None
+        #: crm_agent.value_ceiling.ValueCeiling every target clips its bootstrapped value to
+        #: (``config.value_ceiling``; attached with the lookahead), or None
+        self.ceiling = None
         #: the map's Extent (attached with the lookahead): greedy rollouts' loop breaker keys
         #: poses by it (crm_agent.loop_breaker)
         self.extent = None
@@ -240,14 +243,19 @@ class Learner:
         for _ in range(n_updates):
             index = buffer.sample_index(batch_size, self.rng)
             if fast is not None:
-                info = fast.update(buffer.take(index), self._batch_prior(index))
+                taken = buffer.take(index)
+                info = fast.update(taken, self._batch_prior(index), self._ceiling_of(taken))
             else:
                 batch = buffer.batch(index)
                 prior = self._batch_prior(index)
                 if prior is not None:
                     prior = tuple(torch.from_numpy(p).to(self.device) for p in prior)
+                ceiling = self._ceiling_of(buffer.take(index)) if self.ceiling is not None \
+                    else None
+                if ceiling is not None:
+                    ceiling = torch.from_numpy(ceiling).to(self.device)
                 info = update(self.q_net, self.target_net, self.optimizer, batch, self.config,
-                              self._bounds_t, prior)
+                              self._bounds_t, prior, ceiling)
             self.updates += 1
             self._average_policy()
             if self.updates % self.config.target_update_every == 0:
@@ -259,6 +267,12 @@ class Learner:
         if infos:
             self.last_update = infos[-1]
         return infos
+
+    def _ceiling_of(self, batch: Transitions) -> np.ndarray | None:
+        """The :attr:`ceiling` of the batch's next states ``[B]``, or None without one."""
+        if self.ceiling is None:
+            return None
+        return self.ceiling.values(batch.next_obs, batch.next_dfa_state)
 
     def _batch_prior(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """The :attr:`prior` of the states and next states in the buffer's slots ``index``, or

@@ -266,6 +266,9 @@ def attach_lookahead(learner, model: MapModel | None, task, extent: Extent, dyn=
     from crm_agent.map_prior import map_prior_for   # it imports this module
     learner.prior = map_prior_for(model, task, extent, config.gamma, config.map_prior,
                                   config.prior_living_cost, config.prior_actions, dyn)
+    from crm_agent.value_ceiling import value_ceiling_for   # it imports this module
+    learner.ceiling = (value_ceiling_for(model, task, extent, config.gamma)
+                       if config.value_ceiling else None)
     learner.shield = None
     if config.shield > 0 and model is not None:
         from crm_agent.shield import Shield   # it imports this module

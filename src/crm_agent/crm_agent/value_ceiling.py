@@ -1,0 +1,150 @@
+"""A ceiling on the value of every state, from what the map model knows (no ROS).
+
+Why: the DQN target bootstraps from the network's own next-state value. The expert of a later
+DFA state is trained off its own path mostly by counterfactual experiences, and there its
+values drift upwards (+0.3 to +0.48 over the whole left half of gen07 in DFA state 1,
+docs/experiments.md, 2026-12-24) until the greedy robot heads for a corner and success drops
+to 0 %. :mod:`crm_agent.return_bounds` bounds returns per DFA state only; this bounds them per
+state *and place*, as :class:`crm_agent.map_prior.MapPrior` values them, but optimistically:
+
+- the plan moves between 8-neighbouring cells (diagonals too), each move in the time a robot at
+  top speed needs for its length divided by ``1 / cos(22.5 deg)`` (the most an octile path is
+  longer than the straight line, so no path of the robot, at any heading, is faster);
+- a robot is taken to be at top speed from the start, and two cell moves nearer to its
+  goal than the plan between cell centres says (it may be anywhere in its cell, and an event
+  fires where it crosses into the colour's cell, not at the centre: up to 0.71 cells sooner
+  at either end);
+- a cell whose colour no robot has seen gives no event.
+
+The returns the data can show come from events the robots had (which the model records as they
+happen) at no more than top speed, so no return the replay buffer supports exceeds the
+ceiling, and clipping the bootstrapped value to it (``DQNConfig.value_ceiling``) removes no
+value the data can support; what it removes is a network's overestimate where no experience
+holds it down. The ceiling is the task's living cost forever until the colour of the next
+step has been seen (what the buffer can show then), and a move into a colour pays the task's
+reward for it, so a forbidden colour is valued at its penalty.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from crm_agent.lookahead import NO_EVENT, MapModel, check_extent, task_tables
+from sapientino_contract.features import OBS_DIM, Extent
+
+#: The most an octile path (8-neighbour moves of length 1 and sqrt 2) is longer than the
+#: straight line between its ends: 1 / cos(22.5 degrees).
+OCTILE_SLACK = 1.0 / math.cos(math.pi / 8.0)
+
+_MOVES = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0))
+
+
+def _discounted_steps(gamma: float, steps: float) -> float:
+    """sum of gamma^t over ``steps`` steps (fractional, or infinite)."""
+    if gamma >= 1.0:
+        return steps
+    if math.isinf(steps):
+        return 1.0 / (1.0 - gamma)
+    return (1.0 - gamma ** steps) / (1.0 - gamma)
+
+
+class ValueCeiling:
+    """``values(obs, u)``: float32 ``[B]``, the most any return from there can be (module
+    docstring); recomputed when the colours the model has seen change. ``next_state``,
+    ``reward``, ``terminal``: the task's tables ``[n_states, n_symbols]``."""
+
+    def __init__(self, model: MapModel, next_state: np.ndarray, reward: np.ndarray,
+                 terminal: np.ndarray, extent: Extent, gamma: float) -> None:
+        check_extent(model, extent)
+        self.model = model
+        self.next_state, self.reward, self.terminal = task_tables(next_state, reward, terminal)
+        self.extent = extent
+        self.gamma = gamma = float(gamma)
+        self.cell_steps = 1.0 / extent.v_max     # steps of an orthogonal move at top speed
+        living = self.reward[:, NO_EVENT]
+        self.stay = living * _discounted_steps(gamma, math.inf)
+        # per move: the living cost of its steps but the last, the entry's reward discounted
+        # by them, the rest by all of them
+        self._moves = []
+        for dr, dc in _MOVES:
+            steps = max(self.cell_steps * math.hypot(dr, dc) / OCTILE_SLACK, 1.0)
+            self._moves.append((dr, dc, living * _discounted_steps(gamma, steps - 1.0),
+                                gamma ** (steps - 1.0), gamma ** steps))
+        # a robot anywhere in its cell, an event at the colour cell's edge: two cell moves
+        self.slack = gamma ** (-2.0 * self.cell_steps) if gamma > 0 else 1.0
+        self._version = -1
+        self._codes: np.ndarray | None = None
+        self._table: np.ndarray | None = None
+        self.recomputed = 0
+
+    def table(self) -> np.ndarray:
+        """The ceiling at each cell centre, float64 ``[n_states, rows, cols]`` (a wall: the
+        highest of its neighbours', for a pose rounded into one)."""
+        if self._version != self.model.version or self._table is None:
+            self._version = self.model.version
+            codes = np.where(self.model.symbols > NO_EVENT, self.model.symbols, NO_EVENT)
+            if self._table is None or not np.array_equal(codes, self._codes):
+                self._codes = codes
+                self._table = self.solve(codes)
+                self.recomputed += 1
+        return self._table
+
+    def solve(self, symbols: np.ndarray) -> np.ndarray:
+        """V float64 ``[n_states, rows, cols]`` by value iteration on the 8-neighbour graph of
+        the free cells (``symbols``: the task symbol entering each cell gives, 0 = none)."""
+        walls = self.model.walls
+        rows, cols = walls.shape
+        n_states = self.next_state.shape[0]
+        free = ~walls
+        moves = []
+        for dr, dc, cost, entry, rest in self._moves:
+            src_r, src_c = np.nonzero(free)
+            dst_r, dst_c = src_r + dr, src_c + dc
+            inside = (dst_r >= 0) & (dst_r < rows) & (dst_c >= 0) & (dst_c < cols)
+            src_r, src_c, dst_r, dst_c = (a[inside] for a in (src_r, src_c, dst_r, dst_c))
+            ok = free[dst_r, dst_c]
+            src_r, src_c, dst_r, dst_c = (a[ok] for a in (src_r, src_c, dst_r, dst_c))
+            sym = symbols[dst_r, dst_c]
+            gain = cost[:, None] + entry * self.reward[:, sym]           # [n_states, k]
+            moves.append((src_r, src_c, dst_r, dst_c, self.next_state[:, sym], gain,
+                          rest * ~self.terminal[:, sym]))
+        stay = np.broadcast_to(self.stay[:, None, None], (n_states, rows, cols))
+        value = stay.copy()
+        for _ in range(n_states * rows * cols + 1):
+            best = stay.copy()
+            for src_r, src_c, dst_r, dst_c, u_next, gain, go_on in moves:
+                q = gain + go_on * value[u_next, dst_r[None], dst_c[None]]
+                # np.maximum.at: a source cell appears once per move, so plain indexing is exact
+                best[:, src_r, src_c] = np.maximum(best[:, src_r, src_c], q)
+            if np.allclose(best, value, rtol=0.0, atol=1e-9):
+                value = best
+                break
+            value = best
+        padded = np.pad(np.where(free[None], value, -np.inf), ((0, 0), (1, 1), (1, 1)),
+                        constant_values=-np.inf)
+        around = np.max([padded[:, 1 + dr:1 + dr + rows, 1 + dc:1 + dc + cols]
+                         for dr, dc in _MOVES], axis=0)
+        return np.where(free[None], value, np.maximum(around, stay))
+
+    def values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:
+        """The ceiling float32 ``[B]`` of observations ``[B, 6]`` in DFA states ``[B]``."""
+        table = self.table()
+        rows, cols = table.shape[1:]
+        f = np.asarray(obs, dtype=np.float64).reshape(-1, OBS_DIM)
+        x = np.clip((f[:, 0] + 1.0) / 2.0 * max(cols - 1, 1), 0.0, cols - 1.0)
+        y = np.clip((rows - 1) - (f[:, 1] + 1.0) / 2.0 * max(rows - 1, 1), 0.0, rows - 1.0)
+        u = np.asarray(dfa_state, dtype=np.int64).reshape(-1)
+        here = table[u, np.rint(y).astype(np.int64), np.rint(x).astype(np.int64)]
+        stay = self.stay[u]
+        return (stay + (here - stay) * self.slack).astype(np.float32)
+
+
+def value_ceiling_for(model: MapModel | None, task, extent: Extent, gamma: float
+                      ) -> ValueCeiling | None:
+    """The ceiling of ``task`` (an ``automaton_monitor.task.Task``) through ``model``; None
+    without a model."""
+    if model is None:
+        return None
+    return ValueCeiling(model, task.next_state, task.reward, task.terminal, extent, gamma)
