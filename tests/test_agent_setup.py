@@ -96,3 +96,29 @@ def test_the_prior_per_action_comes_through_the_live_walls_in_every_mode(tmp_pat
         assert prior.dyn == options.dynamics
         obs = np.zeros((2, OBS_DIM), dtype=np.float32)
         assert loaded.learner.q_values(obs, np.zeros(2, np.int64)).shape == (2, 5)
+
+
+def test_the_value_ceiling_comes_through_the_live_walls_in_every_mode(tmp_path):
+    """A checkpoint trained with ``value_ceiling``: the agent, which goes on training from it,
+    clips its targets to the ceiling through the reconciled model (the live map's walls) in
+    lockstep and in real time alike; a checkpoint without the option gets none."""
+    from crm_agent.agent_setup import attach_agent_lookahead
+    from crm_agent.lookahead import MapModel
+    from crm_agent.value_ceiling import ValueCeiling
+    task = Task.from_task_string('G(!yellow) & F blue')
+    live = np.zeros((EXTENT.height, EXTENT.width), dtype=bool)
+    live[2, 3] = True
+    for ceiling in (True, False):
+        learner = Learner(OBS_DIM, task.n_states, DQNConfig(value_ceiling=ceiling), seed=0)
+        stored = MapModel(np.zeros((EXTENT.height, EXTENT.width), dtype=bool))
+        path = tmp_path / f'ceiling_{ceiling}.pt'
+        save_checkpoint(path, learner, task.to_description(), EXTENT, map_model=stored)
+        for lockstep in (True, False):
+            loaded = load_checkpoint(path)
+            model, _ = attach_agent_lookahead(loaded.learner, AgentOptions(lockstep=lockstep),
+                                              task, EXTENT, loaded, live)
+            if not ceiling:
+                assert loaded.learner.ceiling is None
+                continue
+            assert isinstance(loaded.learner.ceiling, ValueCeiling)
+            assert loaded.learner.ceiling.model is model and model.walls[2, 3]
