@@ -48,6 +48,19 @@ from sapientino_contract.features import OBS_DIM, Extent
 _MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
 
 
+def free_moves(free: np.ndarray, dr: int, dc: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every move by ``(dr, dc)`` from a free cell to a free cell of the grid ``free`` (bool
+    ``[rows, cols]``): the source rows and columns, then the target rows and columns."""
+    rows, cols = free.shape
+    src_r, src_c = np.nonzero(free)
+    dst_r, dst_c = src_r + dr, src_c + dc
+    inside = (dst_r >= 0) & (dst_r < rows) & (dst_c >= 0) & (dst_c < cols)
+    src_r, src_c, dst_r, dst_c = (a[inside] for a in (src_r, src_c, dst_r, dst_c))
+    ok = free[dst_r, dst_c]
+    return tuple(a[ok] for a in (src_r, src_c, dst_r, dst_c))
+
+
 class MapPrior:
     """``values(obs, u)``: float32 ``[B]``, ``weight`` times the cell plan's value (module
     docstring); recomputed when the colours the model has seen change.
@@ -109,12 +122,7 @@ class MapPrior:
         # Per move: the cells it can be made from, and what entering the target cell does.
         moves = []
         for dr, dc in _MOVES:
-            src_r, src_c = np.nonzero(free)
-            dst_r, dst_c = src_r + dr, src_c + dc
-            inside = (dst_r >= 0) & (dst_r < rows) & (dst_c >= 0) & (dst_c < cols)
-            src_r, src_c, dst_r, dst_c = (a[inside] for a in (src_r, src_c, dst_r, dst_c))
-            ok = free[dst_r, dst_c]
-            src_r, src_c, dst_r, dst_c = (a[ok] for a in (src_r, src_c, dst_r, dst_c))
+            src_r, src_c, dst_r, dst_c = free_moves(free, dr, dc)
             sym = symbols[dst_r, dst_c]
             entry = (self.move_cost[:, None]
                      + self.entry_discount * self.reward[:, sym])   # [n_states, k]

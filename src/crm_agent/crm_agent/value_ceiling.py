@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from crm_agent.lookahead import NO_EVENT, MapModel, check_extent, task_tables
+from crm_agent.map_prior import free_moves
 from sapientino_contract.features import OBS_DIM, Extent
 
 #: The most an octile path (8-neighbour moves of length 1 and sqrt 2) is longer than the
@@ -100,12 +101,7 @@ class ValueCeiling:
         free = ~walls
         moves = []
         for dr, dc, cost, entry, rest in self._moves:
-            src_r, src_c = np.nonzero(free)
-            dst_r, dst_c = src_r + dr, src_c + dc
-            inside = (dst_r >= 0) & (dst_r < rows) & (dst_c >= 0) & (dst_c < cols)
-            src_r, src_c, dst_r, dst_c = (a[inside] for a in (src_r, src_c, dst_r, dst_c))
-            ok = free[dst_r, dst_c]
-            src_r, src_c, dst_r, dst_c = (a[ok] for a in (src_r, src_c, dst_r, dst_c))
+            src_r, src_c, dst_r, dst_c = free_moves(free, dr, dc)
             sym = symbols[dst_r, dst_c]
             gain = cost[:, None] + entry * self.reward[:, sym]           # [n_states, k]
             moves.append((src_r, src_c, dst_r, dst_c, self.next_state[:, sym], gain,
