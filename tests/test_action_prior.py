@@ -197,10 +197,9 @@ def test_numpy_and_torch_learners_train_alike_with_it(task):
     np.testing.assert_allclose(trained(True), trained(False), rtol=0, atol=1e-4)
 
 
-def test_train_headless_with_prior_actions(tmp_path):
-    """``train_headless --map FILE --task ... --prior-actions`` (a user's map): the run trains,
-    its checkpoint keeps the option, and the loaded learner's Q-values carry the prior per
-    action of the map model the run learned."""
+def train_headless_on_a_users_map(tmp_path, flag: str):
+    """``train_headless --map FILE --task blue FLAG`` on a small map of a user's, briefly; the
+    checkpoint it saved at the end, loaded."""
     import subprocess
     import sys
 
@@ -210,12 +209,19 @@ def test_train_headless_with_prior_actions(tmp_path):
     map_file.write_text('|      |\n| ###  |\n|     b|\n')
     done = subprocess.run(
         [sys.executable, '-m', 'sapientino_train.headless_trainer', '--map', str(map_file),
-         '--task', 'blue', '--prior-actions', '--episodes', '12', '--robots', '4',
+         '--task', 'blue', flag, '--episodes', '12', '--robots', '4',
          '--max-episode-steps', '60', '--random-start', '--eval-starts', '4', '--hidden', '8',
          '--learning-starts', '20', '--no-tensorboard', '--seed', '1',
          '--run-dir', str(tmp_path / 'run')], capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
-    loaded = load_checkpoint(tmp_path / 'run' / 'checkpoints' / 'last.pt')
+    return load_checkpoint(tmp_path / 'run' / 'checkpoints' / 'last.pt')
+
+
+def test_train_headless_with_prior_actions(tmp_path):
+    """``train_headless --map FILE --task ... --prior-actions`` (a user's map): the run trains,
+    its checkpoint keeps the option, and the loaded learner's Q-values carry the prior per
+    action of the map model the run learned."""
+    loaded = train_headless_on_a_users_map(tmp_path, '--prior-actions')
     learner = loaded.learner
     assert learner.config.prior_actions and isinstance(learner.prior, ActionPrior)
     obs = map_state_features(np.array([4.0]), np.array([2.0]), np.zeros(1), np.zeros(1),

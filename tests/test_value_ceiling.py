@@ -159,20 +159,8 @@ def test_the_learner_clips_with_it_only_when_asked_and_both_paths_agree(task):
 def test_train_headless_with_the_value_ceiling(tmp_path):
     """``train_headless --map FILE --task ... --value-ceiling`` (a user's map): the run trains
     and its checkpoint keeps the option; the loaded learner has the ceiling."""
-    import subprocess
-    import sys
+    from test_action_prior import train_headless_on_a_users_map
 
-    from crm_agent.checkpoint import load_checkpoint
-
-    map_file = tmp_path / 'corridor.txt'
-    map_file.write_text('|      |\n| ###  |\n|     b|\n')
-    done = subprocess.run(
-        [sys.executable, '-m', 'sapientino_train.headless_trainer', '--map', str(map_file),
-         '--task', 'blue', '--value-ceiling', '--episodes', '12', '--robots', '4',
-         '--max-episode-steps', '60', '--random-start', '--eval-starts', '4', '--hidden', '8',
-         '--learning-starts', '20', '--no-tensorboard', '--seed', '1',
-         '--run-dir', str(tmp_path / 'run')], capture_output=True, text=True, timeout=180)
-    assert done.returncode == 0, done.stderr
-    loaded = load_checkpoint(tmp_path / 'run' / 'checkpoints' / 'last.pt')
+    loaded = train_headless_on_a_users_map(tmp_path, '--value-ceiling')
     assert loaded.learner.config.value_ceiling
     assert isinstance(loaded.learner.ceiling, ValueCeiling)
