@@ -61,6 +61,27 @@ def free_moves(free: np.ndarray, dr: int, dc: int
     return tuple(a[ok] for a in (src_r, src_c, dst_r, dst_c))
 
 
+def solve_cell_plan(stay: np.ndarray, shape: tuple[int, int], moves: list) -> np.ndarray:
+    """Value iteration of a plan on a cell graph: V float64 ``[n_states, rows, cols]``, the
+    best of staying put forever (``stay[u]``) and every move ``(src_r, src_c, dst_r, dst_c,
+    u_next, gain, discount)``, which from the source cells pays ``gain`` ``[n_states, k]`` and
+    then ``discount`` ``[n_states, k]`` (0 where the move ends the task) times V of ``u_next``
+    ``[n_states, k]`` at the target cells."""
+    n_states = stay.shape[0]
+    stay = np.broadcast_to(stay[:, None, None], (n_states,) + tuple(shape))
+    value = stay.copy()
+    for _ in range(n_states * shape[0] * shape[1] + 1):
+        best = stay.copy()                    # staying put, forever
+        for src_r, src_c, dst_r, dst_c, u_next, gain, discount in moves:
+            q = gain + discount * value[u_next, dst_r[None], dst_c[None]]   # [n_states, k]
+            # each (row, column) appears once per move, so a fancy-index update is exact
+            best[:, src_r, src_c] = np.maximum(best[:, src_r, src_c], q)
+        if np.allclose(best, value, rtol=0.0, atol=1e-9):
+            return best
+        value = best
+    return value
+
+
 class MapPrior:
     """``values(obs, u)``: float32 ``[B]``, ``weight`` times the cell plan's value (module
     docstring); recomputed when the colours the model has seen change.
@@ -89,8 +110,8 @@ class MapPrior:
             steps_before_entry = steps - 1.0
         # staying put forever; and a cell move: the living cost of its first steps, then the
         # reward of the step that enters the cell (its event's), discounted over those steps
-        self.stay = living * _discounted_steps(gamma, np.inf)
-        self.move_cost = living * _discounted_steps(gamma, steps_before_entry)
+        self.stay = living * discounted_steps(gamma, np.inf)
+        self.move_cost = living * discounted_steps(gamma, steps_before_entry)
         self.entry_discount = gamma ** steps_before_entry
         self._version = -1
         self._codes: np.ndarray | None = None
@@ -117,7 +138,6 @@ class MapPrior:
         (0 = none)."""
         walls = self.model.walls
         rows, cols = walls.shape
-        n_states = self.next_state.shape[0]
         free = ~walls
         # Per move: the cells it can be made from, and what entering the target cell does.
         moves = []
@@ -127,20 +147,8 @@ class MapPrior:
             entry = (self.move_cost[:, None]
                      + self.entry_discount * self.reward[:, sym])   # [n_states, k]
             moves.append((src_r, src_c, dst_r, dst_c, self.next_state[:, sym],
-                          entry, ~self.terminal[:, sym]))
-        stay = np.broadcast_to(self.stay[:, None, None], (n_states, rows, cols))
-        value = stay.copy()
-        g = self.cell_discount
-        for _ in range(n_states * rows * cols + 1):
-            best = stay.copy()                    # staying put, forever
-            for src_r, src_c, dst_r, dst_c, u_next, r, go_on in moves:
-                q = r + g * go_on * value[u_next, dst_r[None], dst_c[None]]   # [n_states, k]
-                # each (row, column) appears once per move, so a fancy-index update is exact
-                best[:, src_r, src_c] = np.maximum(best[:, src_r, src_c], q)
-            if np.allclose(best, value, rtol=0.0, atol=1e-9):
-                return best
-            value = best
-        return value
+                          entry, self.cell_discount * ~self.terminal[:, sym]))
+        return solve_cell_plan(self.stay, (rows, cols), moves)
 
     def arrival(self) -> np.ndarray:
         """``weight *`` the value of arriving in each cell in each DFA state, the step's event
@@ -209,7 +217,7 @@ def map_prior_for(model: MapModel | None, task, extent: Extent, gamma: float, we
     return prior
 
 
-def _discounted_steps(gamma: float, steps: float) -> float:
+def discounted_steps(gamma: float, steps: float) -> float:
     """``sum(gamma ** i for i < steps)`` for a real ``steps`` (inf: forever). Undiscounted
     (``gamma`` 1), forever is a horizon of 1e6 steps: staying with a living cost is then far
     below any path, and finite."""

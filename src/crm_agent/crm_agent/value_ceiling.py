@@ -32,23 +32,14 @@ import math
 import numpy as np
 
 from crm_agent.lookahead import NO_EVENT, MapModel, check_extent, task_tables
-from crm_agent.map_prior import free_moves
-from sapientino_contract.features import OBS_DIM, Extent
+from crm_agent.map_prior import discounted_steps, free_moves, solve_cell_plan
+from sapientino_contract.features import Extent, pose_from_features
 
 #: The most an octile path (8-neighbour moves of length 1 and sqrt 2) is longer than the
 #: straight line between its ends: 1 / cos(22.5 degrees).
 OCTILE_SLACK = 1.0 / math.cos(math.pi / 8.0)
 
 _MOVES = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0))
-
-
-def _discounted_steps(gamma: float, steps: float) -> float:
-    """sum of gamma^t over ``steps`` steps (fractional, or infinite)."""
-    if gamma >= 1.0:
-        return steps
-    if math.isinf(steps):
-        return 1.0 / (1.0 - gamma)
-    return (1.0 - gamma ** steps) / (1.0 - gamma)
 
 
 class ValueCeiling:
@@ -65,13 +56,13 @@ class ValueCeiling:
         self.gamma = gamma = float(gamma)
         self.cell_steps = 1.0 / extent.v_max     # steps of an orthogonal move at top speed
         living = self.reward[:, NO_EVENT]
-        self.stay = living * _discounted_steps(gamma, math.inf)
+        self.stay = living * discounted_steps(gamma, math.inf)
         # per move: the living cost of its steps but the last, the entry's reward discounted
         # by them, the rest by all of them
         self._moves = []
         for dr, dc in _MOVES:
             steps = max(self.cell_steps * math.hypot(dr, dc) / OCTILE_SLACK, 1.0)
-            self._moves.append((dr, dc, living * _discounted_steps(gamma, steps - 1.0),
+            self._moves.append((dr, dc, living * discounted_steps(gamma, steps - 1.0),
                                 gamma ** (steps - 1.0), gamma ** steps))
         # a robot anywhere in its cell, an event at the colour cell's edge: two cell moves
         self.slack = gamma ** (-2.0 * self.cell_steps) if gamma > 0 else 1.0
@@ -97,7 +88,6 @@ class ValueCeiling:
         the free cells (``symbols``: the task symbol entering each cell gives, 0 = none)."""
         walls = self.model.walls
         rows, cols = walls.shape
-        n_states = self.next_state.shape[0]
         free = ~walls
         moves = []
         for dr, dc, cost, entry, rest in self._moves:
@@ -106,18 +96,8 @@ class ValueCeiling:
             gain = cost[:, None] + entry * self.reward[:, sym]           # [n_states, k]
             moves.append((src_r, src_c, dst_r, dst_c, self.next_state[:, sym], gain,
                           rest * ~self.terminal[:, sym]))
-        stay = np.broadcast_to(self.stay[:, None, None], (n_states, rows, cols))
-        value = stay.copy()
-        for _ in range(n_states * rows * cols + 1):
-            best = stay.copy()
-            for src_r, src_c, dst_r, dst_c, u_next, gain, go_on in moves:
-                q = gain + go_on * value[u_next, dst_r[None], dst_c[None]]
-                # np.maximum.at: a source cell appears once per move, so plain indexing is exact
-                best[:, src_r, src_c] = np.maximum(best[:, src_r, src_c], q)
-            if np.allclose(best, value, rtol=0.0, atol=1e-9):
-                value = best
-                break
-            value = best
+        value = solve_cell_plan(self.stay, (rows, cols), moves)
+        stay = self.stay[:, None, None]
         padded = np.pad(np.where(free[None], value, -np.inf), ((0, 0), (1, 1), (1, 1)),
                         constant_values=-np.inf)
         around = np.max([padded[:, 1 + dr:1 + dr + rows, 1 + dc:1 + dc + cols]
@@ -128,9 +108,8 @@ class ValueCeiling:
         """The ceiling float32 ``[B]`` of observations ``[B, 6]`` in DFA states ``[B]``."""
         table = self.table()
         rows, cols = table.shape[1:]
-        f = np.asarray(obs, dtype=np.float64).reshape(-1, OBS_DIM)
-        x = np.clip((f[:, 0] + 1.0) / 2.0 * max(cols - 1, 1), 0.0, cols - 1.0)
-        y = np.clip((rows - 1) - (f[:, 1] + 1.0) / 2.0 * max(rows - 1, 1), 0.0, rows - 1.0)
+        x, y, _, _ = pose_from_features(obs, self.extent)
+        x, y = np.clip(x, 0.0, cols - 1.0), np.clip(y, 0.0, rows - 1.0)
         u = np.asarray(dfa_state, dtype=np.int64).reshape(-1)
         here = table[u, np.rint(y).astype(np.int64), np.rint(x).astype(np.int64)]
         stay = self.stay[u]
