@@ -82,6 +82,29 @@ def solve_cell_plan(stay: np.ndarray, shape: tuple[int, int], moves: list) -> np
     return value
 
 
+class SeenColourPlan:
+    """A plan's table solved from the colours ``model`` (a :class:`MapModel`) has seen:
+    ``solve(codes)`` with the task symbol entering each cell gives (0 = none, so a colour no
+    robot has seen gives no event), solved again only when those codes change."""
+
+    def __init__(self, model: MapModel, solve) -> None:
+        self.model, self._solve = model, solve
+        self._version = -1
+        self.codes: np.ndarray | None = None
+        self._table: np.ndarray | None = None
+        self.recomputed = 0                      # how often it was solved
+
+    def table(self) -> np.ndarray:
+        """The table for the model as it is now."""
+        if self._version != self.model.version or self._table is None:
+            self._version = self.model.version
+            codes = np.where(self.model.symbols > NO_EVENT, self.model.symbols, NO_EVENT)
+            if self._table is None or not np.array_equal(codes, self.codes):
+                self.codes, self._table = codes, self._solve(codes)
+                self.recomputed += 1
+        return self._table
+
+
 class MapPrior:
     """``values(obs, u)``: float32 ``[B]``, ``weight`` times the cell plan's value (module
     docstring); recomputed when the colours the model has seen change.
@@ -113,24 +136,20 @@ class MapPrior:
         self.stay = living * discounted_steps(gamma, np.inf)
         self.move_cost = living * discounted_steps(gamma, steps_before_entry)
         self.entry_discount = gamma ** steps_before_entry
-        self._version = -1
-        self._codes: np.ndarray | None = None
-        self._table: np.ndarray | None = None     # float32 [n_states, rows, cols]
-        self.recomputed = 0                      # how often the plan was solved (for tests)
+        self._plan = SeenColourPlan(
+            model, lambda codes: (self.weight * self.solve(codes)).astype(np.float32))
         self._arrival: np.ndarray | None = None
         self._arrival_of: np.ndarray | None = None
         self._flat_of = self._flat = self._free = None
 
+    @property
+    def recomputed(self) -> int:
+        """How often the plan was solved (for tests)."""
+        return self._plan.recomputed
+
     def table(self) -> np.ndarray:
         """``weight * V`` float32 ``[n_states, rows, cols]`` for the model as it is now."""
-        if self._version != self.model.version or self._table is None:
-            self._version = self.model.version
-            codes = np.where(self.model.symbols > NO_EVENT, self.model.symbols, NO_EVENT)
-            if self._table is None or not np.array_equal(codes, self._codes):
-                self._codes = codes
-                self._table = (self.weight * self.solve(codes)).astype(np.float32)
-                self.recomputed += 1
-        return self._table
+        return self._plan.table()
 
     def solve(self, symbols: np.ndarray) -> np.ndarray:
         """V float64 ``[n_states, rows, cols]`` by value iteration on the cell graph (free cells;
@@ -154,10 +173,10 @@ class MapPrior:
         """``weight *`` the value of arriving in each cell in each DFA state, the step's event
         included: ``reward[u, s] + g * (not terminal) * V[next_state[u, s], cell]`` with ``s``
         the cell's symbol; float64 ``[n_states, rows, cols]``, NaN on walls."""
-        if self._version != self.model.version or self._arrival is None \
-                or self._arrival_of is not self._table:
-            table = self.table().astype(np.float64) / self.weight
-            sym = self._codes
+        solved = self.table()
+        if self._arrival is None or self._arrival_of is not solved:
+            table = solved.astype(np.float64) / self.weight
+            sym = self._plan.codes
             n_states = table.shape[0]
             u = np.arange(n_states)[:, None, None]
             u_next = self.next_state[u, sym[None]]
@@ -165,7 +184,7 @@ class MapPrior:
             arrival = self.reward[u, sym[None]] + self.cell_discount * ~self.terminal[
                 u, sym[None]] * table[u_next, rows[None], cols[None]]
             arrival[:, self.model.walls] = np.nan
-            self._arrival, self._arrival_of = self.weight * arrival, self._table
+            self._arrival, self._arrival_of = self.weight * arrival, solved
         return self._arrival
 
     def values(self, obs: np.ndarray, dfa_state: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from crm_agent.lookahead import NO_EVENT, MapModel, check_extent, task_tables
-from crm_agent.map_prior import discounted_steps, free_moves, solve_cell_plan
+from crm_agent.map_prior import SeenColourPlan, discounted_steps, free_moves, solve_cell_plan
 from sapientino_contract.features import Extent, pose_from_features
 
 #: The most an octile path (8-neighbour moves of length 1 and sqrt 2) is longer than the
@@ -66,22 +66,17 @@ class ValueCeiling:
                                 gamma ** (steps - 1.0), gamma ** steps))
         # a robot anywhere in its cell, an event at the colour cell's edge: two cell moves
         self.slack = gamma ** (-2.0 * self.cell_steps) if gamma > 0 else 1.0
-        self._version = -1
-        self._codes: np.ndarray | None = None
-        self._table: np.ndarray | None = None
-        self.recomputed = 0
+        self._plan = SeenColourPlan(model, self.solve)
+
+    @property
+    def recomputed(self) -> int:
+        """How often the ceiling was solved (for tests)."""
+        return self._plan.recomputed
 
     def table(self) -> np.ndarray:
         """The ceiling at each cell centre, float64 ``[n_states, rows, cols]`` (a wall: the
         highest of its neighbours', for a pose rounded into one)."""
-        if self._version != self.model.version or self._table is None:
-            self._version = self.model.version
-            codes = np.where(self.model.symbols > NO_EVENT, self.model.symbols, NO_EVENT)
-            if self._table is None or not np.array_equal(codes, self._codes):
-                self._codes = codes
-                self._table = self.solve(codes)
-                self.recomputed += 1
-        return self._table
+        return self._plan.table()
 
     def solve(self, symbols: np.ndarray) -> np.ndarray:
         """V float64 ``[n_states, rows, cols]`` by value iteration on the 8-neighbour graph of
