@@ -124,12 +124,25 @@ def suite_maps(suite: str, suite_dir: Path = GENERATED_SUITE_DIR) -> list[SuiteM
             for e in entries]
 
 
+def trainer_options(job: Job, run_dir: str):
+    """The headless trainer's options for one of our runs (``run_dir`` empty: write nothing)."""
+    from sapientino_train.headless_trainer import TrainerOptions, seed_task_string
+
+    return TrainerOptions(
+        map=job.map_file or job.map, task=job.task or seed_task_string(job.map),
+        episodes=job.episodes, seed=job.seed, crm=job.config == 'crm',
+        max_episode_steps=job.max_episode_steps, eval_every=job.eval_every,
+        eval_starts=job.eval_starts, run_dir=run_dir,
+        random_start_speed=job.random_start_speed, later_starts=job.later_starts,
+        tensorboard=False, quiet=True)
+
+
 def run_job(job: Job) -> dict:
     """Train one run and write its JSON (called in a worker process or in-process)."""
     import torch
 
     from crm_agent.dqn import DQNConfig
-    from sapientino_train.headless_trainer import TrainerOptions, seed_task_string, train
+    from sapientino_train.headless_trainer import seed_task_string, train
 
     torch.set_num_threads(1)
     task_string = job.task or seed_task_string(job.map)
@@ -141,13 +154,7 @@ def run_job(job: Job) -> dict:
         result = train_sb3(map_arg, task_string, job.seed, job.episodes, job.eval_every,
                            job.eval_starts, job.max_episode_steps)
     else:
-        options = TrainerOptions(
-            map=map_arg, task=task_string, episodes=job.episodes, seed=job.seed,
-            crm=job.config == 'crm',
-            max_episode_steps=job.max_episode_steps, eval_every=job.eval_every,
-            eval_starts=job.eval_starts, run_dir=str(Path(job.out) / 'runs' / job.name),
-            random_start_speed=job.random_start_speed, later_starts=job.later_starts,
-            tensorboard=False, quiet=True)
+        options = trainer_options(job, str(Path(job.out) / 'runs' / job.name))
         config = DQNConfig.from_dict(dict(job.dqn))
         result = train(options, config).to_dict()
         result['hyperparameters'] = config.to_dict()

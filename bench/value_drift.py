@@ -6,8 +6,8 @@ test).
         gen07_12x10_never3 --episodes 190 --dfa-state 1 --cells 0,9 2,9 4,2 8,2 10,9 11,6'
 
 Trains one headless run as ``bench.py`` does (the map and task of a generated-suite or seed
-map, seed ``--seed``, the benchmark's evaluation schedule; ``--dqn FIELD=VALUE`` as there) and
-after every evaluation prints one JSON line: the greedy success, the map model's version, and
+map, seed ``--seed``, the benchmark's evaluation schedule; ``--dqn FIELD=VALUE``,
+``--random-start-speed`` and ``--later-starts`` as there) and after every evaluation prints one JSON line: the greedy success, the map model's version, and
 for each of ``--cells`` (column,row; the robot at rest, the values averaged over the twelve
 headings) in DFA state ``--dfa-state`` the greedy Q-value of the policy network with the prior
 (``q``) and the prior's own (``prior``; per action: its best action's). Where ``q`` moves far
@@ -27,7 +27,7 @@ BENCH_DIR = Path(__file__).resolve().parent
 if str(BENCH_DIR) not in sys.path:
     sys.path.insert(0, str(BENCH_DIR))
 
-from bench import parse_dqn_overrides, suite_maps  # noqa: E402
+from bench import Job, parse_dqn_overrides, suite_maps, trainer_options  # noqa: E402
 
 
 def parse_cell(text: str) -> tuple[int, int]:
@@ -46,6 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--dfa-state', type=int, default=1)
     parser.add_argument('--cells', type=parse_cell, nargs='+', required=True)
     parser.add_argument('--dqn', action='append', default=[], metavar='FIELD=VALUE')
+    parser.add_argument('--random-start-speed', type=float, default=None, metavar='SHARE',
+                        help="as bench.py's (default: the headless trainer's)")
+    parser.add_argument('--later-starts', type=float, default=None, metavar='SHARE',
+                        help="as bench.py's (default: the headless trainer's)")
     args = parser.parse_args(argv)
     entries = {m.name: m for m in suite_maps('generated') + suite_maps('seed')}
     if args.map not in entries:
@@ -59,11 +63,22 @@ def main(argv: list[str] | None = None) -> int:
     from sapientino_train.headless_trainer import HeadlessTrainer, TrainerOptions
 
     torch.set_num_threads(1)
-    options = TrainerOptions(
-        map=entry.map, task=entry.task, episodes=args.episodes or entry.target, seed=args.seed,
-        crm=True, max_episode_steps=500, eval_every=10, eval_starts=100, run_dir='',
-        tensorboard=False, quiet=True)
-    trainer = HeadlessTrainer(options, DQNConfig.from_dict(dict(parse_dqn_overrides(args.dqn))))
+    defaults = TrainerOptions()
+    for flag, share in (('--random-start-speed', args.random_start_speed),
+                        ('--later-starts', args.later_starts)):
+        if share is not None and not 0.0 <= share <= 1.0:
+            parser.error(f'{flag} must be a share in [0, 1], got {share}')
+    try:
+        dqn = parse_dqn_overrides(args.dqn)
+    except ValueError as err:
+        parser.error(str(err))
+    job = Job(entry.name, 'crm', args.seed, args.episodes or entry.target, eval_every=10,
+              eval_starts=100, max_episode_steps=500, out='', dqn=dqn,
+              random_start_speed=defaults.random_start_speed if args.random_start_speed is None
+              else args.random_start_speed, map_file=entry.map, task=entry.task,
+              later_starts=defaults.later_starts if args.later_starts is None
+              else args.later_starts)
+    trainer = HeadlessTrainer(trainer_options(job, ''), DQNConfig.from_dict(dict(dqn)))
     for col, row in args.cells:
         if not (0 <= col < trainer.grid.cols and 0 <= row < trainer.grid.rows) or \
                 trainer.grid.blocked_grid[row][col]:

@@ -498,6 +498,11 @@ def test_value_drift_prints_the_values_at_each_evaluation(tmp_path):
                           text=True, timeout=120)
     assert proc.returncode == 2
     assert f'cell {wall[0]},{wall[1]} is not a free cell of gen07_12x10_never3' in proc.stderr
+    proc = subprocess.run([sys.executable, script, 'map1_easy', '--later-starts', '1.5',
+                           '--cells', '1,1'], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2
+    assert '--later-starts must be a share in [0, 1], got 1.5' in proc.stderr
 
 
 def test_later_starts_reach_the_runs_and_their_records(tmp_path):
