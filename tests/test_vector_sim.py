@@ -143,3 +143,31 @@ def test_robots_moving_along_every_border_keep_their_speed(theta, x, y):
         assert (sim.x[0], sim.y[0], sim.theta_deg[0], sim.v[0]) == (state.x, state.y,
                                                                   state.theta_deg, state.v)
     assert sim.v[0] == 0.1
+
+
+def test_a_sim_with_other_robots_steps_as_a_new_one_and_shares_the_heading_cache():
+    grid = load_map('map3_hard')
+    dyn = Dynamics()
+    rng = np.random.default_rng(5)
+    template = VectorSim(grid, dyn, 3)
+    codes = np.full((grid.rows, grid.cols), -1, dtype=np.int64)
+    codes[2, 3] = 4
+    for n, own in ((7, None), (11, codes)):
+        fresh, other = VectorSim(grid, dyn, n, codes=own), template.with_robots(n, codes=own)
+        assert other.n == n
+        for a, b in ((fresh.x, other.x), (fresh.y, other.y),
+                     (fresh.theta_deg, other.theta_deg), (fresh.v, other.v)):
+            assert np.array_equal(a, b)         # at the initial cell, like a new one
+        x, y, theta = fresh.random_starts(rng, n)
+        assert np.array_equal(fresh.reset(np.arange(n), x, y, theta),
+                              other.reset(np.arange(n), x, y, theta))
+        for _ in range(60):
+            actions = rng.integers(0, 5, n)
+            assert np.array_equal(fresh.step(actions), other.step(actions))
+            for a, b in ((fresh.x, other.x), (fresh.y, other.y),
+                         (fresh.theta_deg, other.theta_deg), (fresh.v, other.v)):
+                assert np.array_equal(a, b)
+    assert other._trig is template._trig and template._trig   # filled by the others' steps
+    assert template.n == 3 and template.x.shape == (3,)        # the template is untouched
+    with pytest.raises(ValueError, match='codes must have shape'):
+        template.with_robots(2, codes=codes[:, :-1])

@@ -40,6 +40,7 @@ class ModelSim:
         self.grid = walls_grid(model.walls)
         self._codes: np.ndarray | None = None
         self._version = -1
+        self._template = VectorSim(self.grid, dyn, 1)   # its tables, shared by every start
 
     def codes(self) -> np.ndarray:
         """The model's event codes (``MapModel.event_codes``), recomputed only when it changed."""
@@ -52,7 +53,7 @@ class ModelSim:
         """Robots at columns ``x``, rows ``y``, headings ``theta`` (degrees) and speeds ``v``
         (any the odometry reports, kept as they are), ready to ``step``."""
         x = np.asarray(x, dtype=np.float64)
-        sim = VectorSim(self.grid, self.dyn, x.shape[0], codes=self.codes())
+        sim = self._template.with_robots(x.shape[0], codes=self.codes())
         sim.reset(np.arange(x.shape[0]), x, y, theta)
         sim.v = np.array(v, dtype=np.float64)
         return sim

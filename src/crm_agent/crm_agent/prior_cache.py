@@ -19,9 +19,12 @@ from crm_agent.replay_buffer import ReplayBuffer, Transitions
 def batch_prior(prior, batch: Transitions) -> tuple[np.ndarray, np.ndarray]:
     """The prior of every row of ``batch``, computed now: ``(of obs, of next_obs)``, float32
     ``[B]`` each, or ``[B, n_actions]`` for a prior per action (what :class:`PriorCache`
-    keeps)."""
-    return (prior.values(batch.obs, batch.dfa_state),
-            prior.values(batch.next_obs, batch.next_dfa_state))
+    keeps). One call on both halves: a prior's cost on the few stale rows of a batch is
+    mostly per call, not per row (each row's value is its own, whatever the batch)."""
+    n = len(batch.obs)
+    both = prior.values(np.concatenate([batch.obs, batch.next_obs]),
+                        np.concatenate([batch.dfa_state, batch.next_dfa_state]))
+    return both[:n], both[n:]
 
 
 class PriorCache:

@@ -52,14 +52,7 @@ class VectorSim:
         blocked = np.ones((grid.rows + 2, grid.cols + 2), dtype=bool)
         blocked[1:-1, 1:-1] = grid.blocked_grid
         self._blocked = blocked
-        if codes is None:
-            self._codes = grid.colour_code_grid
-        else:
-            codes = np.asarray(codes, dtype=np.int64)
-            if codes.shape != (grid.rows, grid.cols):
-                raise ValueError(f'codes must have shape ({grid.rows}, {grid.cols}), got '
-                                 f'{codes.shape}')
-            self._codes = codes
+        self._codes = self._checked_codes(codes)
         self._turn = np.array([self.dyn.turn_deg if a == Action.LEFT else
                                -self.dyn.turn_deg if a == Action.RIGHT else 0.0
                                for a in Action])
@@ -67,6 +60,34 @@ class VectorSim:
                                 -self.dyn.accel if a == Action.BACKWARD else 0.0
                                 for a in Action])
         self._trig: dict[float, tuple[float, float]] = {}
+
+    def _checked_codes(self, codes: np.ndarray | None) -> np.ndarray:
+        grid = self.grid
+        if codes is None:
+            return grid.colour_code_grid
+        codes = np.asarray(codes, dtype=np.int64)
+        if codes.shape != (grid.rows, grid.cols):
+            raise ValueError(f'codes must have shape ({grid.rows}, {grid.cols}), got '
+                             f'{codes.shape}')
+        return codes
+
+    def with_robots(self, n: int, codes: np.ndarray | None = None) -> VectorSim:
+        """A new sim of ``n`` robots on this one's map and dynamics, as ``VectorSim(grid, dyn,
+        n, codes)`` makes it, sharing this one's fixed tables (the padded walls, the actions'
+        turns and accelerations, the cache of headings' cos and sin) instead of building them:
+        for the many small batches a learner steps through its map model."""
+        if n < 1:
+            raise ValueError(f'n must be >= 1, got {n}')
+        other = object.__new__(VectorSim)
+        other.__dict__.update(self.__dict__)
+        other.n = n
+        col, row = self.grid.initial_cell
+        other.x = np.full(n, float(col))
+        other.y = np.full(n, float(row))
+        other.theta_deg = np.full(n, 90.0)
+        other.v = np.zeros(n)
+        other._codes = self._checked_codes(codes)
+        return other
 
     # -- episodes -------------------------------------------------------------------------
 
