@@ -1,5 +1,7 @@
 """The map prior per action (crm_agent.action_prior, ``DQNConfig.prior_actions``)."""
 
+import shutil
+
 import numpy as np
 
 from crm_agent.action_prior import ActionPrior
@@ -145,7 +147,8 @@ def test_the_learner_adds_it_per_action_and_a_checkpoint_keeps_it(task, tmp_path
     np.testing.assert_allclose(loaded.learner.q_values(obs, u), learner.q_values(obs, u),
                                atol=1e-6)
     # off by default and for runs stored before it existed
-    assert not DQNConfig().prior_actions and not DQNConfig.from_stored({}).prior_actions
+    # on by default (since 2026-12-25); off for a run stored before the option existed
+    assert DQNConfig().prior_actions and not DQNConfig.from_stored({}).prior_actions
 
 
 def test_the_cache_keeps_a_value_per_action(task):
@@ -197,8 +200,8 @@ def test_numpy_and_torch_learners_train_alike_with_it(task):
     np.testing.assert_allclose(trained(True), trained(False), rtol=0, atol=1e-4)
 
 
-def train_headless_on_a_users_map(tmp_path, flag: str):
-    """``train_headless --map FILE --task blue FLAG`` on a small map of a user's, briefly; the
+def train_headless_on_a_users_map(tmp_path, *flags: str):
+    """``train_headless --map FILE --task blue FLAGS`` on a small map of a user's, briefly; the
     checkpoint it saved at the end, loaded."""
     import subprocess
     import sys
@@ -209,19 +212,24 @@ def train_headless_on_a_users_map(tmp_path, flag: str):
     map_file.write_text('|      |\n| ###  |\n|     b|\n')
     done = subprocess.run(
         [sys.executable, '-m', 'sapientino_train.headless_trainer', '--map', str(map_file),
-         '--task', 'blue', flag, '--episodes', '12', '--robots', '4',
+         '--task', 'blue', *flags, '--episodes', '12', '--robots', '4',
          '--max-episode-steps', '60', '--random-start', '--eval-starts', '4', '--hidden', '8',
          '--learning-starts', '20', '--no-tensorboard', '--seed', '1',
          '--run-dir', str(tmp_path / 'run')], capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
-    return load_checkpoint(tmp_path / 'run' / 'checkpoints' / 'last.pt')
+    loaded = load_checkpoint(tmp_path / 'run' / 'checkpoints' / 'last.pt')
+    shutil.rmtree(tmp_path / 'run')
+    return loaded
 
 
 def test_train_headless_with_prior_actions(tmp_path):
-    """``train_headless --map FILE --task ... --prior-actions`` (a user's map): the run trains,
-    its checkpoint keeps the option, and the loaded learner's Q-values carry the prior per
-    action of the map model the run learned."""
-    loaded = train_headless_on_a_users_map(tmp_path, '--prior-actions')
+    """``train_headless --map FILE --task ...`` (a user's map, the defaults): the run trains,
+    its checkpoint keeps the prior per action, and the loaded learner's Q-values carry it for
+    the map model the run learned; ``--no-prior-actions`` gives the state prior instead."""
+    plain = train_headless_on_a_users_map(tmp_path, '--no-prior-actions')
+    assert not plain.learner.config.prior_actions
+    assert isinstance(plain.learner.prior, MapPrior)
+    loaded = train_headless_on_a_users_map(tmp_path)
     learner = loaded.learner
     assert learner.config.prior_actions and isinstance(learner.prior, ActionPrior)
     obs = map_state_features(np.array([4.0]), np.array([2.0]), np.zeros(1), np.zeros(1),

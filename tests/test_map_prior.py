@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from automaton_monitor.task import Task
+from crm_agent.action_prior import ActionPrior
 from crm_agent.dqn import DQNConfig
 from crm_agent.learner import Learner
 from crm_agent.lookahead import MapModel, attach_lookahead
@@ -155,7 +156,9 @@ def test_it_is_solved_again_only_when_a_colour_is_seen(task):
 def test_the_learner_adds_it_to_every_q_value_and_a_checkpoint_keeps_it(task, tmp_path):
     from crm_agent.checkpoint import load_checkpoint, save_checkpoint
 
-    learner = Learner(OBS_DIM, task.n_states, DQNConfig(hidden=8, map_prior=1.0), seed=0)
+    # the state prior (the prior per action over it: tests/test_action_prior.py)
+    learner = Learner(OBS_DIM, task.n_states,
+                      DQNConfig(hidden=8, map_prior=1.0, prior_actions=False), seed=0)
     model = MapModel.from_grid(MAP, task)
     attach_lookahead(learner, model, task, EXTENT)
     assert learner.prior is not None
@@ -215,12 +218,15 @@ def test_train_headless_on_a_users_map_with_the_prior(tmp_path):
     learner, task = loaded.learner, Task.from_description(loaded.dfa_description)
     assert learner.config.map_prior == 1.0 and learner.prior is not None
     assert learner.config.prior_living_cost and learner.prior.living_cost   # the default
+    assert learner.config.prior_actions and isinstance(learner.prior, ActionPrior)  # too
     assert loaded.map_model.symbols[2, 5] == task.symbol_index('blue')
     # at rest in the top-left corner, next to blue, and between them (map coordinates)
     obs = map_state_features(np.array([0.0, 4.0, 2.0]), np.array([0.0, 2.0, 2.0]),
                              np.zeros(3), np.zeros(3), loaded.extent)
-    prior = learner.prior.values(obs, np.full(3, task.initial))
-    assert prior[1] > prior[2] > prior[0] > 0, prior
-    raw = learner.fast.q_values(obs, np.full(3, task.initial))
-    np.testing.assert_allclose(learner.q_values(obs, np.full(3, task.initial)) - raw,
-                               np.repeat(prior[:, None], 5, 1), atol=1e-6)
+    u = np.full(3, task.initial)
+    state = learner.prior.state_prior.values(obs, u)
+    assert state[1] > state[2] > state[0] > 0, state
+    prior = learner.prior.values(obs, u)                    # [3, 5]: one per action
+    assert prior.shape == (3, 5) and (prior.max(1)[[1, 2, 0]] > 0).all(), prior
+    raw = learner.fast.q_values(obs, u)
+    np.testing.assert_allclose(learner.q_values(obs, u) - raw, prior, atol=1e-6)

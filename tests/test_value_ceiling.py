@@ -153,14 +153,18 @@ def test_the_learner_clips_with_it_only_when_asked_and_both_paths_agree(task):
     np.testing.assert_allclose(trained(True, True, 20), trained(True, False, 20), rtol=0,
                                atol=1e-4)
     assert trained(True, True, 60).mean() < trained(False, True, 60).mean() - 1.0
+    assert DQNConfig().value_ceiling is True                 # the default since 2026-12-25
     assert DQNConfig.from_stored({'hidden': 8}).value_ceiling is False
 
 
 def test_train_headless_with_the_value_ceiling(tmp_path):
-    """``train_headless --map FILE --task ... --value-ceiling`` (a user's map): the run trains
-    and its checkpoint keeps the option; the loaded learner has the ceiling."""
+    """``train_headless --map FILE --task ...`` (a user's map, the defaults): the run trains
+    and its checkpoint keeps the ceiling; the loaded learner has it; ``--no-value-ceiling``
+    trains without."""
     from test_action_prior import train_headless_on_a_users_map
 
-    loaded = train_headless_on_a_users_map(tmp_path, '--value-ceiling')
+    loaded = train_headless_on_a_users_map(tmp_path)
     assert loaded.learner.config.value_ceiling
     assert isinstance(loaded.learner.ceiling, ValueCeiling)
+    plain = train_headless_on_a_users_map(tmp_path, '--no-value-ceiling')
+    assert not plain.learner.config.value_ceiling and plain.learner.ceiling is None

@@ -130,16 +130,17 @@ class DQNConfig:
     living cost of every step, and a cell move at the costs of its steps; False: staying at 0
     and a cell move at one step's reward (the rule before 2026-12-24, which went flat wherever
     the next colour was some ten cells away; what checkpoints made before then trained with)"""
-    prior_actions: bool = False
+    prior_actions: bool = True
     """the map prior per action (crm_agent.action_prior): each action's step through the
     contract's dynamics and the map model, its expected event's reward, then the state prior
     where it lands; False: the state prior, the same for every action, so the network learns
-    every difference between actions"""
-    value_ceiling: bool = False
+    every difference between actions (the default before 2026-12-25)"""
+    value_ceiling: bool = True
     """clip the bootstrapped next-state value to the most any return from that place and DFA
     state can be by the map model (an optimistic plan: top speed, any heading, the colours
     seen; crm_agent.value_ceiling): no value the replay data can support is removed, the
-    overestimates of experts trained mostly by counterfactual experiences are"""
+    overestimates of experts trained mostly by counterfactual experiences are; False: targets
+    bounded by the return bounds per DFA state only (the default before 2026-12-25)"""
 
     #: What a stored configuration without the field ran with: fields added later whose
     #: default changes what the learner does (see :meth:`from_stored`).
