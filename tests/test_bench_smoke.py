@@ -482,7 +482,10 @@ def test_value_drift_prints_the_values_at_each_evaluation(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     lines = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith('{')]
-    assert [line['episode'] for line in lines] == [10, 20]
+    # every 10 episodes (the first once 10 have finished: robots finishing together may make it
+    # 11) and at the end of the 20
+    episodes = [line['episode'] for line in lines]
+    assert len(episodes) == 2 and 10 <= episodes[0] < 20 and episodes[1] == 20, episodes
     for line in lines:
         assert line['cells'] == ['1,1', '3,2']
         assert len(line['q']) == len(line['prior']) == 2
