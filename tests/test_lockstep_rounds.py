@@ -154,7 +154,7 @@ def test_the_map_model_learns_what_the_plain_table_match_learns():
         after = map_state_features(np.array([nx]), np.array([ny]), np.array([90.0]),
                                    np.array([0.1]), extent)[0]
         record = DfaStep(1, 1, 0, int(table[0, 0]), float(table[0, 1]), False, False, table)
-        agent._learn_map(before, after, record)
+        agent.map_learning.learn(before, after, record.table)
         symbol = symbol_of_table(table, task.next_state, task.reward, decision)
         x0, y0, _, _ = pose_from_features(before, extent)
         x1, y1, _, _ = pose_from_features(after, extent)
@@ -162,4 +162,4 @@ def test_the_map_model_learns_what_the_plain_table_match_learns():
         x, y = nx, ny
     assert (reference.symbols >= 0).sum() > 5
     np.testing.assert_array_equal(agent.map_model.symbols, reference.symbols)
-    assert len(agent._table_symbols) <= 3
+    assert len(agent.map_learning.symbols) <= 3

@@ -32,6 +32,7 @@ from crm_agent.learner import Learner
 from crm_agent.lockstep import TRANSITION_FIELDS, LockstepAgent, Odometry
 from crm_agent.lookahead import UNSEEN, MapModel, attach_lookahead
 from crm_agent.loop_breaker import for_learner as loop_breaker_for
+from crm_agent.map_learning import MapLearning
 from crm_agent.map_prior import map_prior_for
 from crm_agent.odometry_prediction import OdometryPredictor
 from crm_agent.options import parameter_table
@@ -286,8 +287,11 @@ def build_agent(options: AgentOptions, config: DQNConfig, description: dict, ext
                               f'state digest {state_digest(learner)}'))
     # Real-time training composes each control tick's events through the task's step
     # function (crm_agent.realtime_learning); greedy real-time driving follows dfa/state.
+    map_learning = (MapLearning(map_model, extent, (task.next_state, task.reward), decision,
+                                realtime=True)
+                    if map_model is not None and extent is not None else None)
     learning = RealtimeLearning(learner, task, decision, options.crm, options.eval_every,
-                                options.eval_episodes) if options.train else None
+                                options.eval_episodes, map_learning) if options.train else None
     realtime = RealtimeAgent(
         options.robot_names,
         lambda features, u, allowed=None: int(learner.act(features[None], np.array([u]),

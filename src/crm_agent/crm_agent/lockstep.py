@@ -25,11 +25,10 @@ from enum import Enum
 import numpy as np
 
 from crm_agent.crm import crm_from_rows
-from crm_agent.lookahead import symbol_of_table
 from crm_agent.loop_breaker import for_learner as loop_breaker_for, greedy_actions
+from crm_agent.map_learning import MapLearning
 from crm_agent.realtime_learning import EpisodeSchedule
 from sapientino_contract.dfa_step import DfaStep
-from sapientino_contract.features import pose_from_features
 
 
 class Phase(Enum):
@@ -239,8 +238,9 @@ class LockstepAgent:
         # (next_state, reward) arrays; ``extent`` turns features back into positions.
         self.map_model = map_model if task_tables is not None and extent is not None else None
         self.extent = extent
-        self.task_tables = task_tables
-        self._table_symbols: dict[bytes, int | None] = {}   # _learn_map's lookups
+        self.map_learning = (MapLearning(self.map_model, extent, task_tables,
+                                         self.decision_states)
+                             if self.map_model is not None else None)
         # greedy episodes do not repeat an action from a state (crm_agent.loop_breaker)
         self.loops = loop_breaker_for(learner, extent)
 
@@ -359,8 +359,9 @@ class LockstepAgent:
             self.decision_states, self.use_crm)
         if learn:
             self.learner.store(experiences, env_steps=1)
-        if self.map_model is not None:
-            self._learn_map(robot.last_odometry.features, step.odometry.features, record)
+        if self.map_learning is not None:
+            self.map_learning.learn(robot.last_odometry.features, step.odometry.features,
+                                    record.table)
         if self.transition_log is not None:
             self.transition_log({
                 'robot': robot.name, 'monitor_episode': record.episode, 'step': record.step,
@@ -375,25 +376,6 @@ class LockstepAgent:
         robot.dfa_state = record.next_dfa_state
         robot.success = record.success
         return bool(record.terminal or robot.steps >= self.max_episode_steps)
-
-    def _learn_map(self, features: np.ndarray, next_features: np.ndarray,
-                   record: DfaStep) -> None:
-        """Teach the map model what entering a cell gave. Most steps stay in their cell and
-        teach nothing (skipped before reading the table); the symbol of a table is looked up
-        once per distinct table (a few per task), not matched again at every step."""
-        x, y, _, _ = pose_from_features(np.stack([features, next_features]), self.extent)
-        if np.rint(x[0]) == np.rint(x[1]) and np.rint(y[0]) == np.rint(y[1]):
-            return
-        key = record.table.tobytes()
-        if key not in self._table_symbols:
-            if len(self._table_symbols) >= 4096:   # a monitor with unbounded tables
-                self._table_symbols.clear()
-            next_state, reward = self.task_tables
-            self._table_symbols[key] = symbol_of_table(record.table, next_state, reward,
-                                                       self.decision_states)
-        symbol = self._table_symbols[key]
-        if symbol is not None:
-            self.map_model.observe(x[:1], y[:1], x[1:], y[1:], symbol)
 
     def _finish(self, robot: RobotLockstep) -> dict:
         learner = self.learner

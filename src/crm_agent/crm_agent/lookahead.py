@@ -92,6 +92,19 @@ class MapModel:
             self.version += 1
         return int(np.count_nonzero(changed))
 
+    def mark(self, x, y, symbol: int) -> int:
+        """Record that the cells at map coordinates ``x``, ``y`` give ``symbol`` on entry (a
+        real-time colour event, reported where the robot is when its record arrives). Returns
+        how many cells changed."""
+        col, row = np.rint(x).astype(np.int64), np.rint(y).astype(np.int64)
+        inside = (col >= 0) & (col < self.cols) & (row >= 0) & (row < self.rows)
+        col, row = col[inside], row[inside]
+        changed = self.symbols[row, col] != symbol
+        if changed.any():
+            self.symbols[row[changed], col[changed]] = symbol
+            self.version += 1
+        return int(np.count_nonzero(changed))
+
     def event_codes(self) -> np.ndarray:
         """Per cell the code a step into it reports: its task symbol, -1 for none (unseen
         cells included) -- ``VectorSim``'s ``codes``."""

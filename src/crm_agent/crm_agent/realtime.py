@@ -147,6 +147,8 @@ class RealtimeLearning:
     use_crm: bool = True
     eval_every: int = 0
     eval_episodes: int = 1
+    #: teaches the agent's map model each tick's cell entries (crm_agent.map_learning), or None
+    map_learning: object = None
 
 
 class RealtimeAgent:
@@ -365,6 +367,8 @@ class RealtimeAgent:
         step = tick_step(learning.task, u, records, robot.monitor_episode or 0, robot.steps)
         if robot.last is not None:
             features, last_u, action = robot.last
+            if learning.map_learning is not None:
+                learning.map_learning.learn(features, odometry.features, step.table)
             if not robot.greedy and self.train:
                 experiences = crm_from_rows(features, action, odometry.features, step,
                                             learning.decision_states, learning.use_crm)
