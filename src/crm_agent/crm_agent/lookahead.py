@@ -76,21 +76,21 @@ class MapModel:
     def cols(self) -> int:
         return self.walls.shape[1]
 
-    def observe(self, old_x, old_y, new_x, new_y, symbol) -> int:
+    def observe(self, old_x, old_y, new_x, new_y, symbol, keep_colours: bool = False) -> int:
         """Learn from real steps (map coordinates before and after, the step's task symbol):
-        a step that ends in another cell tells what entering that cell gives. Returns how
-        many cells changed."""
+        a step that ends in another cell tells what entering that cell gives. ``keep_colours``:
+        an entry without an event does not erase a symbol the cell is known to give (real
+        time, where a colour's record may come a tick late). Returns how many cells changed."""
         old_col, old_row = np.rint(old_x).astype(np.int64), np.rint(old_y).astype(np.int64)
         col, row = np.rint(new_x).astype(np.int64), np.rint(new_y).astype(np.int64)
         symbol = np.broadcast_to(np.asarray(symbol, dtype=np.int64), col.shape)
         entered = ((col != old_col) | (row != old_row)) & (col >= 0) & (col < self.cols) & (
             row >= 0) & (row < self.rows)
         col, row, symbol = col[entered], row[entered], symbol[entered]
-        changed = self.symbols[row, col] != symbol
-        if changed.any():
-            self.symbols[row[changed], col[changed]] = symbol[changed]
-            self.version += 1
-        return int(np.count_nonzero(changed))
+        if keep_colours:
+            kept = (symbol == NO_EVENT) & (self.symbols[row, col] > NO_EVENT)
+            col, row, symbol = col[~kept], row[~kept], symbol[~kept]
+        return self._write(row, col, symbol)
 
     def mark(self, x, y, symbol: int) -> int:
         """Record that the cells at map coordinates ``x``, ``y`` give ``symbol`` on entry (a
@@ -98,10 +98,15 @@ class MapModel:
         how many cells changed."""
         col, row = np.rint(x).astype(np.int64), np.rint(y).astype(np.int64)
         inside = (col >= 0) & (col < self.cols) & (row >= 0) & (row < self.rows)
-        col, row = col[inside], row[inside]
+        return self._write(row[inside], col[inside], np.int64(symbol))
+
+    def _write(self, row: np.ndarray, col: np.ndarray, symbol) -> int:
+        """Set the cells' symbols (an array like ``row``, or one for all); ``version`` moves
+        when any changed. Returns how many did."""
         changed = self.symbols[row, col] != symbol
         if changed.any():
-            self.symbols[row[changed], col[changed]] = symbol
+            self.symbols[row[changed], col[changed]] = np.broadcast_to(symbol, row.shape)[
+                changed]
             self.version += 1
         return int(np.count_nonzero(changed))
 

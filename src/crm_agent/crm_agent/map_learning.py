@@ -64,8 +64,5 @@ class MapLearning:
             self.model.observe(x[:1], y[:1], x[1:], y[1:], symbol)
         elif symbol != NO_EVENT:
             self.model.mark(x[1:], y[1:], symbol)
-        elif crossed:
-            col, row = int(np.rint(x[1])), int(np.rint(y[1]))
-            if not (0 <= row < self.model.rows and 0 <= col < self.model.cols) or \
-                    self.model.symbols[row, col] <= NO_EVENT:
-                self.model.observe(x[:1], y[:1], x[1:], y[1:], symbol)
+        else:
+            self.model.observe(x[:1], y[:1], x[1:], y[1:], symbol, keep_colours=True)
