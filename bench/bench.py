@@ -124,6 +124,21 @@ def suite_maps(suite: str, suite_dir: Path = GENERATED_SUITE_DIR) -> list[SuiteM
             for e in entries]
 
 
+def start_shares(random_start_speed: float | None, later_starts: float | None
+                 ) -> tuple[float, float]:
+    """``--random-start-speed`` and ``--later-starts`` (None: the headless trainer's default),
+    each checked to be a share in [0, 1] (ValueError naming the flag otherwise)."""
+    from sapientino_train.headless_trainer import TrainerOptions
+
+    defaults = TrainerOptions()
+    shares = (defaults.random_start_speed if random_start_speed is None else random_start_speed,
+              defaults.later_starts if later_starts is None else later_starts)
+    for flag, share in zip(('--random-start-speed', '--later-starts'), shares):
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f'{flag} must be a share in [0, 1], got {share}')
+    return shares
+
+
 def trainer_options(job: Job, run_dir: str):
     """The headless trainer's options for one of our runs (``run_dir`` empty: write nothing)."""
     from sapientino_train.headless_trainer import TrainerOptions, seed_task_string
@@ -306,17 +321,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 1 or args.workers < 1:
         print('bench: --seeds and --workers must be >= 1', file=sys.stderr)
         return 2
-    from sapientino_train.headless_trainer import TrainerOptions
-
-    share = TrainerOptions().random_start_speed if args.random_start_speed is None else \
-        args.random_start_speed
-    if not 0.0 <= share <= 1.0:
-        print(f'bench: --random-start-speed must be a share in [0, 1], got {share}',
-              file=sys.stderr)
-        return 2
-    later = TrainerOptions().later_starts if args.later_starts is None else args.later_starts
-    if not 0.0 <= later <= 1.0:
-        print(f'bench: --later-starts must be a share in [0, 1], got {later}', file=sys.stderr)
+    try:
+        share, later = start_shares(args.random_start_speed, args.later_starts)
+    except ValueError as err:
+        print(f'bench: {err}', file=sys.stderr)
         return 2
     try:
         dqn = parse_dqn_overrides(args.dqn)

@@ -27,7 +27,8 @@ BENCH_DIR = Path(__file__).resolve().parent
 if str(BENCH_DIR) not in sys.path:
     sys.path.insert(0, str(BENCH_DIR))
 
-from bench import Job, parse_dqn_overrides, suite_maps, trainer_options  # noqa: E402
+from bench import (Job, parse_dqn_overrides, start_shares, suite_maps,  # noqa: E402
+                   trainer_options)
 
 
 def parse_cell(text: str) -> tuple[int, int]:
@@ -60,24 +61,18 @@ def main(argv: list[str] | None = None) -> int:
 
     from crm_agent.dqn import DQNConfig
     from sapientino_contract.features import map_state_features
-    from sapientino_train.headless_trainer import HeadlessTrainer, TrainerOptions
+    from sapientino_train.headless_trainer import HeadlessTrainer
 
     torch.set_num_threads(1)
-    defaults = TrainerOptions()
-    for flag, share in (('--random-start-speed', args.random_start_speed),
-                        ('--later-starts', args.later_starts)):
-        if share is not None and not 0.0 <= share <= 1.0:
-            parser.error(f'{flag} must be a share in [0, 1], got {share}')
     try:
+        share, later = start_shares(args.random_start_speed, args.later_starts)
         dqn = parse_dqn_overrides(args.dqn)
     except ValueError as err:
         parser.error(str(err))
     job = Job(entry.name, 'crm', args.seed, args.episodes or entry.target, eval_every=10,
               eval_starts=100, max_episode_steps=500, out='', dqn=dqn,
-              random_start_speed=defaults.random_start_speed if args.random_start_speed is None
-              else args.random_start_speed, map_file=entry.map, task=entry.task,
-              later_starts=defaults.later_starts if args.later_starts is None
-              else args.later_starts)
+              random_start_speed=share, map_file=entry.map, task=entry.task,
+              later_starts=later)
     trainer = HeadlessTrainer(trainer_options(job, ''), DQNConfig.from_dict(dict(dqn)))
     for col, row in args.cells:
         if not (0 <= col < trainer.grid.cols and 0 <= row < trainer.grid.rows) or \
